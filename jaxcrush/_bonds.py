@@ -1,0 +1,143 @@
+"""Cohesive bonds between the seeds of neighbouring cells (device side).
+
+Each bond is a normal and (in case A) two tangential spring-dashpots between the cohesion
+points, the seeds x^c_p and x^c_q. Its frame (n, t, s) is the reference frame (n0 along the
+seed-seed line, normal to the shared face) carried by the mean rotation of the two cells, so
+a rigid motion of the pair creates no force (objectivity). With d = x^c_q - x^c_p:
+
+    Delta_n = d . n - l0,   Delta_t = d . t,   Delta_s = d . s,
+    F_i = -k_i Delta_i - eta_i U_i  on q (and -F on p),  k_i = k_i* S / l0,  eta_i = 2 xi sqrt(k_i m_red),
+
+with U the relative velocity of the cohesion points (paper, "Discrete numerical model"; the
+paper writes the force on p with n from q to p, the same physics). A bond breaks, for good,
+once k_n* Delta_n >= l0 sigma_n (tension), or k_t* |Delta_t| >= l0 sigma_t, or
+k_t* |Delta_s| >= l0 sigma_t (shear), i.e. at Delta_max = l0 sigma / k*.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from . import _rotation as rot
+from ._reduce import scatter_add
+from ._state import SHEAR_S, SHEAR_T, TENSION
+
+__all__ = ["bond_geometry", "bond_stretch", "bond_update", "elastic_energy", "stretch_at"]
+
+
+def bond_geometry(model, displacement, rotation):
+    """Frames and arms of every bond in the configuration (displacement ``[n, 3]``, rotation
+    ``[n, 4]``).
+
+    Returns:
+        ``frame [b, 3, 3]`` (rows n, t, s), ``frame_change [b, 3, 3]`` (= frame - frame0),
+        ``arm_change [b, 2, 3]`` ((R - I) arm0 for p and q) and ``delta [b, 3]``
+        (= d - l0 n0: the change of the seed-seed vector).
+    """
+    p, q = model.bond_cells[:, 0], model.bond_cells[:, 1]
+    qp, qq = rotation[p], rotation[q]
+    mid = rot.mean_rotation(qp, qq)
+    frame_change = rot.rotate_minus_identity(mid[:, None, :], model.bond_frame)
+    frame = model.bond_frame + frame_change
+    arm_change = jnp.stack([rot.rotate_minus_identity(qp, model.bond_arm[:, 0]),
+                            rot.rotate_minus_identity(qq, model.bond_arm[:, 1])], axis=1)
+    delta = displacement[q] - displacement[p] + arm_change[:, 1] - arm_change[:, 0]
+    return frame, frame_change, arm_change, delta
+
+
+def bond_stretch(model, frame, frame_change, delta, n_comp: int):
+    """``[b, n_comp]`` relative displacements (Delta_n, Delta_t, Delta_s)[:n_comp].
+
+    Written as ``l0 n0 . (frame - frame0) + delta . frame`` so that nothing of size l0
+    cancels (float32 keeps the precision of the small stretches).
+    """
+    n0 = model.bond_frame[:, 0]
+    fc, fr = frame_change[:, :n_comp], frame[:, :n_comp]
+    return model.bond_length[:, None] * jnp.einsum("bd,bid->bi", n0, fc) + jnp.einsum("bd,bid->bi", delta, fr)
+
+
+def _stiffness(model, params, n_comp):
+    k_star = jnp.stack([jnp.broadcast_to(params.k_n, model.bond_length.shape),
+                        jnp.broadcast_to(params.k_t, model.bond_length.shape),
+                        jnp.broadcast_to(params.k_t, model.bond_length.shape)], axis=1)[:, :n_comp]
+    return k_star, k_star * (model.bond_area / model.bond_length)[:, None]
+
+
+def elastic_energy(model, params, stretch, intact, n_comp):
+    """``0.5 sum k Delta^2`` over the intact bonds."""
+    _, k = _stiffness(model, params, n_comp)
+    return 0.5 * jnp.sum(jnp.where(intact[:, None], k * stretch**2, 0.0))
+
+
+def _strength(model, params, n_comp):
+    sigma = jnp.stack([jnp.broadcast_to(params.sigma_n, model.bond_length.shape),
+                       jnp.broadcast_to(params.sigma_t, model.bond_length.shape),
+                       jnp.broadcast_to(params.sigma_t, model.bond_length.shape)], axis=1)
+    return sigma[:, :n_comp]
+
+
+def stretch_at(model, displacement, rotation, n_comp: int):
+    """``[b, n_comp]`` bond stretches of a configuration."""
+    frame, frame_change, _, delta = bond_geometry(model, displacement, rotation)
+    return bond_stretch(model, frame, frame_change, delta, n_comp)
+
+
+def bond_update(model, params, scene, state, geometry, displacement, rotation, velocity, angular_velocity):
+    """Break overloaded bonds and compute the forces of the intact ones.
+
+    Args:
+        geometry: ``bond_geometry(...)`` of the configuration ``(displacement [n, 3],
+            rotation [n, 4])`` where the forces are evaluated.
+        velocity, angular_velocity: ``[n, 3]`` velocities for the dashpots.
+
+    With ``scene.bond_forces == "energy"`` the springs act through the exact gradient of the
+    bond energy 0.5 sum k Delta^2 and the dashpots through the rates dDelta/dt (a Rayleigh
+    dissipation function): conservative, and angular momentum is conserved. With "points"
+    the forces F = -(k Delta + eta U) act at the cohesion points only, as the paper writes
+    them; with tangential components their couple about the pair does not vanish, so that
+    variant is neither conservative nor angular-momentum conserving.
+
+    Returns:
+        ``force [n, 3]``, ``torque [n, 3]`` on the cells, the new ``intact [b]``,
+        ``broken_now [b]``, ``mode [b]`` (of the bonds broken now), ``damping_power`` and
+        ``released`` (elastic energy of the bonds broken now).
+    """
+    n_comp = 3 if scene.bond_tangential else 1
+    frame, frame_change, arm_change, delta = geometry
+    p, q = model.bond_cells[:, 0], model.bond_cells[:, 1]
+    n = model.mass.shape[0]
+    if scene.bond_forces == "energy":
+        def stretch_fn(u, spin):
+            return stretch_at(model, u, rot.integrate(rotation, spin, 1.0), n_comp)
+
+        spin0 = jnp.zeros_like(angular_velocity)
+        stretch, linear = jax.linearize(stretch_fn, displacement, spin0)
+        rate = linear(velocity, angular_velocity)
+    else:
+        stretch = bond_stretch(model, frame, frame_change, delta, n_comp)
+        arm = model.bond_arm + arm_change
+        rel_v = (velocity[q] + jnp.cross(angular_velocity[q], arm[:, 1])
+                 - velocity[p] - jnp.cross(angular_velocity[p], arm[:, 0]))
+        rate = jnp.einsum("bd,bid->bi", rel_v, frame[:, :n_comp])
+    k_star, k = _stiffness(model, params, n_comp)
+    # Stress-based test k* Delta / l0 >= sigma: no division, so k_t* = 0 never breaks.
+    load = k_star * jnp.concatenate([stretch[:, :1], jnp.abs(stretch[:, 1:])], axis=1)
+    over = load >= model.bond_length[:, None] * _strength(model, params, n_comp)
+    broken_now = state.bond_intact & jnp.any(over, axis=1)
+    intact = state.bond_intact & ~broken_now
+    mode = jnp.where(over[:, 0], TENSION, SHEAR_T)
+    if scene.bond_tangential:
+        mode = jnp.where(over[:, 0] | over[:, 1], mode, SHEAR_S)
+    eta = 2.0 * params.damping * jnp.sqrt(k * model.bond_mred[:, None])
+    tension = jnp.where(intact[:, None], k * stretch + eta * rate, 0.0)
+    if scene.bond_forces == "energy":
+        grad_u, grad_spin = jax.linear_transpose(linear, displacement, spin0)(tension)
+        force, torque = -grad_u, -grad_spin
+    else:
+        f = -jnp.einsum("bi,bid->bd", tension, frame[:, :n_comp])
+        force = scatter_add(f, q, n) - scatter_add(f, p, n)
+        torque = scatter_add(jnp.cross(arm[:, 1], f), q, n) - scatter_add(jnp.cross(arm[:, 0], f), p, n)
+    damping_power = jnp.sum(jnp.where(intact[:, None], eta * rate**2, 0.0))
+    released = 0.5 * jnp.sum(jnp.where(broken_now[:, None], k * stretch**2, 0.0))
+    return force, torque, intact, broken_now, mode, damping_power, released

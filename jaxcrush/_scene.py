@@ -1,0 +1,161 @@
+"""Static scene descriptions: walls, which model terms exist, solver settings.
+
+A ``Scene`` is hashable and compiled into the step: changing it recompiles, and a scene
+compiles only the terms it uses (no tangential bond terms without tangential elasticity, no
+tangential contact solve without friction, only the walls it lists).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+__all__ = ["Wall", "Solver", "Scene"]
+
+_CASES = ("A", "B")
+_DTYPES = ("float32", "float64")
+_POINTS = (1, 3, 4, 0)
+_BOND_FORCES = ("energy", "points")
+
+
+@dataclasses.dataclass(frozen=True)
+class Wall:
+    """A rigid plane touching the grain.
+
+    Args:
+        name: a label (``"top"``, ``"bottom"``, ...), unique in a scene.
+        normal: unit normal pointing into the grain; the wall starts touching the grain
+            (at the domain's support plane) unless ``gap`` > 0.
+        moving: the wall moves along ``normal`` (into the grain) at ``Params.velocity``;
+            otherwise it is fixed.
+        gap: initial shift of the wall away from the grain, in units of d.
+    """
+
+    name: str
+    normal: tuple[float, float, float]
+    moving: bool = False
+    gap: float = 0.0
+
+    def __post_init__(self):
+        n = tuple(float(x) for x in self.normal)
+        if len(n) != 3 or not all(math.isfinite(x) for x in n):
+            raise ValueError(f"wall {self.name!r}: normal must be 3 finite numbers, got {self.normal!r}")
+        length = math.sqrt(sum(x * x for x in n))
+        if length == 0:
+            raise ValueError(f"wall {self.name!r}: normal must be non-zero")
+        object.__setattr__(self, "normal", tuple(x / length for x in n))
+        if not (math.isfinite(self.gap) and self.gap >= 0):
+            raise ValueError(f"wall {self.name!r}: gap must be a finite number >= 0, got {self.gap!r}")
+
+
+@dataclasses.dataclass(frozen=True)
+class Solver:
+    """Projected-Jacobi settings.
+
+    Args:
+        max_iter: iteration cap per time step (the loop is fixed-length and freezes once
+            converged, so that it vmaps and differentiates).
+        tol: stop when the relative impulse change ``|P_k+1 - P_k| / |P_k+1|`` falls below it.
+        relaxation: the step is ``relaxation / lambda_max(D^-1 W)`` (D the diagonal of the
+            Delassus operator W); must lie in (0, 2) for the frictionless problem to converge.
+        warm_start: start each step from the previous step's impulses.
+    """
+
+    max_iter: int = 30
+    tol: float = 1e-6
+    relaxation: float = 1.9
+    warm_start: bool = True
+
+    def __post_init__(self):
+        if not (isinstance(self.max_iter, int) and self.max_iter >= 1):
+            raise ValueError(f"solver max_iter must be an integer >= 1, got {self.max_iter!r}")
+        if not (math.isfinite(self.tol) and self.tol >= 0):
+            raise ValueError(f"solver tol must be a finite number >= 0, got {self.tol!r}")
+        if not (0 < self.relaxation < 2):
+            raise ValueError(f"solver relaxation must lie in (0, 2), got {self.relaxation!r}")
+
+
+@dataclasses.dataclass(frozen=True)
+class Scene:
+    """What is simulated (static): walls, model terms, contact points, solver, precision.
+
+    Args:
+        walls: the walls (``simulate`` needs one of them moving; a scene without walls is
+            free dynamics, for tests).
+        case: ``"A"`` or ``"B"``, the paper's material case that ``Params()`` defaults follow.
+        bond_tangential: bonds have tangential springs/dashpots and break in shear (case A).
+        bond_forces: ``"points"`` (default, the paper's model): the forces act at the
+            cohesion points only, so each cell turns freely about its seed (only the face
+            contacts stop it); with tangential forces the couple of a bond about the pair does
+            not vanish, so the bonds conserve neither energy nor angular momentum exactly.
+            ``"energy"``: forces and moments are the exact gradient of the bond energy (the
+            frame turns with the pair's mean rotation) and the dashpots act on the stretch
+            rates: conservative and angular-momentum conserving, but the frame then resists
+            the rotation of a cell about its seed. Compared in benchmarks/RESULTS.md.
+        cell_friction: Coulomb friction between cells (case B); else frictionless.
+        wall_friction: Coulomb friction between cells and walls (both cases).
+        points_per_face: contact points per cell-cell face: 4 (the largest-area quadrilateral
+            of the face's vertices), 3 (largest triangle), 1 (the centroid) or 0 (every vertex).
+        wall_window: cell vertices on the grain's surface within this gap (units of d) of a
+            wall are its contact candidates.
+        theta: Moreau-Jean parameter in [0.5, 1]: contact gaps and bond forces are evaluated
+            at ``q + (1 - theta) dt v`` and positions advance by ``theta dt v+`` from there.
+        solver: projected-Jacobi settings.
+        dtype: ``"float64"`` or ``"float32"`` (state stored as displacements from the
+            reference configuration, so float32 keeps its precision).
+    """
+
+    walls: tuple[Wall, ...]
+    case: str = "A"
+    bond_tangential: bool = True
+    bond_forces: str = "points"
+    cell_friction: bool = False
+    wall_friction: bool = True
+    points_per_face: int = 4
+    wall_window: float = 0.05
+    theta: float = 0.5
+    solver: Solver = Solver()
+    dtype: str = "float64"
+
+    def __post_init__(self):
+        walls = tuple(self.walls)
+        object.__setattr__(self, "walls", walls)
+        names = [w.name for w in walls]
+        if len(set(names)) != len(names):
+            raise ValueError(f"wall names must be unique, got {names}")
+        if self.case not in _CASES:
+            raise ValueError(f"case must be one of {_CASES}, got {self.case!r}")
+        if self.bond_forces not in _BOND_FORCES:
+            raise ValueError(f"bond_forces must be one of {_BOND_FORCES}, got {self.bond_forces!r}")
+        if self.points_per_face not in _POINTS:
+            raise ValueError(f"points_per_face must be one of {_POINTS} (0 = every vertex), got {self.points_per_face!r}")
+        if not (math.isfinite(self.wall_window) and self.wall_window > 0):
+            raise ValueError(f"wall_window must be a finite number > 0, got {self.wall_window!r}")
+        if not (0.5 <= self.theta <= 1.0):
+            raise ValueError(f"theta must lie in [0.5, 1], got {self.theta!r}")
+        if self.dtype not in _DTYPES:
+            raise ValueError(f"dtype must be one of {_DTYPES}, got {self.dtype!r}")
+
+    @classmethod
+    def diametral(cls, case: str = "A", **overrides) -> "Scene":
+        """Two contacts: the top wall (touching at y = +d/2, moving in -y) and the fixed bottom
+        wall (y = -d/2). ``case`` sets the model terms of the paper's case A or B."""
+        walls = (Wall("top", (0.0, -1.0, 0.0), moving=True), Wall("bottom", (0.0, 1.0, 0.0)))
+        return cls(walls=walls, **{**case_terms(case), **overrides})
+
+    def replace(self, **changes) -> "Scene":
+        return dataclasses.replace(self, **changes)
+
+    @property
+    def wall_names(self) -> tuple[str, ...]:
+        return tuple(w.name for w in self.walls)
+
+
+def case_terms(case: str) -> dict:
+    """The model terms of the paper's cases: A = tangential elasticity and frictionless cells;
+    B = no tangential elasticity (nor shear breakage) and friction between cells."""
+    if case not in _CASES:
+        raise ValueError(f"case must be one of {_CASES}, got {case!r}")
+    if case == "A":
+        return dict(case="A", bond_tangential=True, cell_friction=False, wall_friction=True)
+    return dict(case="B", bond_tangential=False, cell_friction=True, wall_friction=True)

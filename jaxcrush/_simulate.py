@@ -1,0 +1,233 @@
+"""Run control (host side): validate, build the model, step in jitted chunks, stop, report."""
+
+from __future__ import annotations
+
+import dataclasses
+import time as _time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._model import build_model, to_device
+from ._params import Params
+from ._records import RECORD_FIELDS, run_records
+from ._state import BAD_NAMES, initial_state
+from ._timestep import jacobi_lambda_max, stability_limit
+
+__all__ = ["Result", "simulate", "prepare"]
+
+
+@dataclasses.dataclass
+class Result:
+    """One run. Units: d, m, tau (forces in k* d^2). ``T`` is the number of records.
+
+    Attributes:
+        time, top_displacement: ``[T]`` at the end of each record interval.
+        wall_normal_force, wall_tangential_force: ``[T, n_walls]`` mean force of each wall
+            on the grain over the interval (normal: compressive positive; tangential: magnitude).
+        wall_names: the walls, in the order of the force columns.
+        broken_count: ``[T, 3]`` broken bonds by mode (tension, shear t, shear s).
+        kinetic_energy, elastic_energy, dissipated_energy, work: ``[T]`` (dissipated: bond
+            damping + contacts + energy released by breaks; work: by the walls).
+        solver_iterations: ``[T]`` mean Jacobi iterations per step; solver_residual: ``[T]``
+            largest final relative impulse change; max_penetration: ``[T]`` largest predicted
+            overlap at a step's end.
+        fmax, delta_crit: peak of the loading wall's force and the top displacement there.
+        bond_break_step, bond_break_mode: ``[n_bonds]`` (-1 while intact).
+        displacement: ``[n_cells, 3]``; rotation: ``[n_cells, 3]`` rotation vectors, at the end.
+        status: "max displacement", "force drop", "max steps" or "diverged: ...".
+        steps, dt, dt_limit, record_every, wall_time (s, without compile), compile_time (s).
+    """
+
+    time: np.ndarray
+    top_displacement: np.ndarray
+    wall_normal_force: np.ndarray
+    wall_tangential_force: np.ndarray
+    wall_names: tuple
+    broken_count: np.ndarray
+    kinetic_energy: np.ndarray
+    elastic_energy: np.ndarray
+    dissipated_energy: np.ndarray
+    work: np.ndarray
+    solver_iterations: np.ndarray
+    solver_residual: np.ndarray
+    max_penetration: np.ndarray
+    fmax: float
+    delta_crit: float
+    bond_break_step: np.ndarray
+    bond_break_mode: np.ndarray
+    displacement: np.ndarray
+    rotation: np.ndarray
+    status: str
+    steps: int
+    dt: float
+    dt_limit: float
+    record_every: int
+    wall_time: float
+    compile_time: float
+    scene: object = None
+    params: object = None
+    state: object = None
+
+
+def rotation_vector(quat: np.ndarray) -> np.ndarray:
+    """``[n, 3]`` axis * angle of unit quaternions ``[n, 4]``."""
+    w, e = quat[:, 0], quat[:, 1:]
+    s = np.linalg.norm(e, axis=1)
+    angle = 2 * np.arctan2(s, w)
+    scale = np.where(s > 0, angle / np.where(s > 0, s, 1.0), 2.0)
+    return e * scale[:, None]
+
+
+def prepare(tessellation, scene, params=None, *, dt=None, dt_safety: float = 0.9, force_dt: bool = False):
+    """Validate and build everything a run needs: ``(model, params, dt_info)``.
+
+    ``model`` is on the device in the scene's dtype, with ``dt`` (default ``dt_safety`` times
+    the stability limit) and the Jacobi step set. A ``dt`` above the limit is refused unless
+    ``force_dt``.
+    """
+    params = Params.for_case(scene.case) if params is None else params
+    params.check(scene)
+    if not (0 < dt_safety <= 1):
+        raise ValueError(f"dt_safety must lie in (0, 1], got {dt_safety!r}")
+    host = build_model(tessellation, scene)
+    info = stability_limit(host, params, scene.bond_tangential, scene.bond_forces == "energy")
+    limit = info["dt_limit"]
+    if dt is None:
+        dt = dt_safety * limit
+    elif not (np.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt must be a finite number > 0, got {dt!r}")
+    elif dt > limit and not force_dt:
+        raise ValueError(
+            f"dt={dt:.4g} is above the explicit stability limit {limit:.4g} (by a factor "
+            f"{dt / limit:.3g}); use dt <= {limit:.4g} or pass force_dt=True"
+        )
+    lam = jacobi_lambda_max(host, scene.cell_friction, scene.wall_friction)
+    host = host.replace(dt=np.asarray(dt), jacobi_step=np.asarray(scene.solver.relaxation / lam))
+    info = {**info, "dt": float(dt), "jacobi_lambda_max": lam}
+    return to_device(host, jnp.dtype(scene.dtype)), params, info
+
+
+def _cast_params(params, dtype):
+    return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), params)
+
+
+def simulate(tessellation, scene, params=None, *, dt=None, dt_safety: float = 0.9, force_dt: bool = False,
+             max_displacement: float = 6e-3, stop_after_peak: float | None = 0.3,
+             record_interval: float = 2e-5, records_per_chunk: int = 20, max_steps: int | None = None,
+             progress: bool = True) -> Result:
+    """Run one loading test of ``tessellation`` under ``scene`` until a stop criterion.
+
+    Args:
+        params: physical parameters (default: ``Params.for_case(scene.case)``).
+        dt: time step (default ``dt_safety`` x the stability limit; above the limit refused
+            unless ``force_dt``).
+        max_displacement: stop once the loading wall has travelled this far (units of d).
+        stop_after_peak: stop once bonds have broken and the loading force has fallen below
+            this fraction of its peak (None: never).
+        record_interval: wall travel between records (units of d).
+        records_per_chunk: records per jitted chunk (the host checks progress between chunks).
+        max_steps: optional cap on the number of steps.
+        progress: show a progress bar.
+    """
+    if not (np.isfinite(max_displacement) and max_displacement > 0):
+        raise ValueError(f"max_displacement must be a finite number > 0, got {max_displacement!r}")
+    if stop_after_peak is not None and not (0 < stop_after_peak < 1):
+        raise ValueError(f"stop_after_peak must lie in (0, 1) or be None, got {stop_after_peak!r}")
+    if not (np.isfinite(record_interval) and record_interval > 0):
+        raise ValueError(f"record_interval must be a finite number > 0, got {record_interval!r}")
+    if not (isinstance(records_per_chunk, int) and records_per_chunk >= 1):
+        raise ValueError(f"records_per_chunk must be an integer >= 1, got {records_per_chunk!r}")
+    if not any(w.moving for w in scene.walls):
+        raise ValueError("simulate needs a moving wall to load the grain; the scene has none")
+    model, params, info = prepare(tessellation, scene, params, dt=dt, dt_safety=dt_safety, force_dt=force_dt)
+    dtype = jnp.dtype(scene.dtype)
+    dev_params = _cast_params(params, dtype)
+    dt = info["dt"]
+    record_every = max(1, int(round(record_interval / (float(params.velocity) * dt))))
+    state = initial_state(model, scene)
+    loading = next(i for i, w in enumerate(scene.walls) if w.moving)
+
+    t0 = _time.perf_counter()
+    chunk = run_records.lower(scene, model, dev_params, state, records_per_chunk, record_every).compile()
+    compile_time = _time.perf_counter() - t0
+
+    bar = _progress(progress, max_displacement)
+    chunks, status = [], "max displacement"
+    t0 = _time.perf_counter()
+    while True:
+        state, rec = chunk(model, dev_params, state)
+        rec = jax.device_get(rec)
+        chunks.append(rec)
+        steps = int(state.step)
+        top = float(rec["top_displacement"][-1])
+        if bar is not None:
+            bar.update(min(top, max_displacement) - bar.n)
+        if int(state.bad_step) >= 0:
+            status = (f"diverged: {BAD_NAMES[int(state.bad_quantity)]} not finite at step "
+                      f"{int(state.bad_step)}")
+            break
+        force = np.concatenate([c["wall_normal_force"][:, loading] for c in chunks])
+        broken = np.concatenate([c["broken_count"].sum(axis=1) for c in chunks])
+        stop = _stop_index(force, broken, stop_after_peak)
+        if stop is not None:
+            status = "force drop"
+            break
+        if top >= max_displacement:
+            break
+        if max_steps is not None and steps >= max_steps:
+            status = "max steps"
+            break
+    wall_time = _time.perf_counter() - t0
+    if bar is not None:
+        bar.close()
+    records = {k: np.concatenate([c[k] for c in chunks]) for k in RECORD_FIELDS}
+    if status == "force drop":
+        records = {k: v[:stop + 1] for k, v in records.items()}
+    elif status == "max displacement":
+        keep = int(np.searchsorted(records["top_displacement"], max_displacement * (1 - 1e-9))) + 1
+        records = {k: v[:keep] for k, v in records.items()}
+    force = records["wall_normal_force"][:, loading]
+    peak = int(np.nanargmax(force)) if np.any(np.isfinite(force)) else 0
+    final = jax.device_get(state)
+    n_bonds = tessellation.n_faces
+    return Result(
+        **records,
+        wall_names=scene.wall_names,
+        fmax=float(force[peak]),
+        delta_crit=float(records["top_displacement"][peak]),
+        bond_break_step=np.asarray(final.bond_break_step)[:n_bonds],
+        bond_break_mode=np.asarray(final.bond_break_mode)[:n_bonds],
+        displacement=np.asarray(final.displacement, dtype=float),
+        rotation=rotation_vector(np.asarray(final.rotation, dtype=float)),
+        status=status,
+        steps=int(final.step),
+        dt=dt,
+        dt_limit=info["dt_limit"],
+        record_every=record_every,
+        wall_time=wall_time,
+        compile_time=compile_time,
+        scene=scene,
+        params=params,
+        state=final,
+    )
+
+
+def _stop_index(force, broken, fraction):
+    """The first record where bonds have broken and the force is below ``fraction`` of the
+    peak so far, after that peak (None if there is none)."""
+    if fraction is None or len(force) == 0:
+        return None
+    peak_so_far = np.maximum.accumulate(force)
+    hit = np.flatnonzero((broken > 0) & (force < fraction * peak_so_far) & (peak_so_far > 0))
+    return int(hit[0]) if len(hit) else None
+
+
+def _progress(enabled, total):
+    if not enabled:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="d", unit_scale=False, desc="top wall travel",
+                bar_format="{l_bar}{bar}| {n:.2e}/{total:.2e} d [{elapsed}<{remaining}]")

@@ -1,0 +1,125 @@
+"""One Moreau-Jean time step (device side, pure JAX).
+
+With theta in [0.5, 1] the step is a drift-kick-drift splitting:
+
+1. drift to the middle configuration ``q_m = q + (1 - theta) dt v`` (finite rotations);
+2. bonds at ``q_m`` (explicit, with the start-of-step velocities for the dashpots): break
+   the overloaded ones, then the free velocities ``v_free = v + dt M^-1 F`` (with the
+   gyroscopic term);
+3. contacts posed at ``q_m``: projected Jacobi for the impulses P, warm-started from the
+   previous step, and ``v+ = v_free + M^-1 H P``;
+4. drift ``q+ = q_m + theta dt v+``.
+
+theta = 1 is symplectic Euler for the bonds and theta = 1/2 the Stormer-Verlet drift-kick-
+drift; both are stable below the limit of ``_timestep``.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from . import _rotation as rot
+from ._pytree import pytree_dataclass
+from ._bonds import bond_geometry, bond_update
+from ._contacts import contact_geometry, relative_velocities
+from ._solver import solve_contacts
+from ._state import State
+
+__all__ = ["StepInfo", "step", "world_tensor"]
+
+
+@pytree_dataclass
+class StepInfo:
+    """Per-step diagnostics: ``wall_impulse [n_walls, 3]`` (world frame, on the grain),
+    ``iterations``, ``residual``, ``penetration`` (largest predicted overlap at the end of
+    the step, >= 0)."""
+
+    wall_impulse: jnp.ndarray
+    iterations: jnp.ndarray
+    residual: jnp.ndarray
+    penetration: jnp.ndarray
+
+
+def world_tensor(rotation, tensor):
+    """``[n, 3, 3]`` ``R T R^T``: a reference-frame tensor in the rotated configuration."""
+    r = rot.matrix(rotation)
+    return r @ tensor @ jnp.swapaxes(r, -1, -2)
+
+
+def _drift(state_u, state_q, v, w, h):
+    return state_u + h * v, rot.integrate(state_q, w, h)
+
+
+def step(scene, model, params, state: State):
+    """Advance ``state`` by one time step ``model.dt``; returns ``(state, StepInfo)``."""
+    dt = model.dt
+    theta = scene.theta
+    n_walls = len(scene.walls)
+    v, w = state.velocity, state.angular_velocity
+
+    disp_m, rot_m = _drift(state.displacement, state.rotation, v, w, (1.0 - theta) * dt)
+    time_m = (state.step + (1.0 - theta)) * dt
+
+    geometry = bond_geometry(model, disp_m, rot_m)
+    force, torque, intact, broken_now, mode, damping_power, released = bond_update(
+        model, params, scene, state, geometry, disp_m, rot_m, v, w
+    )
+    inertia = world_tensor(rot_m, model.inertia)
+    inv_inertia = world_tensor(rot_m, model.inv_inertia)
+    gyro = jnp.cross(w, jnp.einsum("nij,nj->ni", inertia, w))
+    v_free = v + dt * force / model.mass[:, None]
+    w_free = w + dt * jnp.einsum("nij,nj->ni", inv_inertia, torque - gyro)
+
+    contacts = contact_geometry(model, params, scene, disp_m, rot_m, geometry[0], time_m, inv_inertia)
+    if scene.solver.warm_start:
+        face0, wall0 = state.face_impulse, state.wall_impulse
+    else:
+        face0, wall0 = jnp.zeros_like(state.face_impulse), jnp.zeros_like(state.wall_impulse)
+    pf, pw, v_new, w_new, iters, res = solve_contacts(
+        model, contacts, params, scene, v_free, w_free, inv_inertia, face0, wall0, dt
+    )
+
+    disp_new, rot_new = _drift(disp_m, rot_m, v_new, w_new, theta * dt)
+
+    # Energy bookkeeping. The step changes the kinetic energy by (dt F + H P) . (v + v+) / 2;
+    # the impulse part, P . (u + u+) / 2 (absolute velocities, start and end of the step), is
+    # the walls' work plus minus the contact dissipation. (Measuring it from the free
+    # velocities instead would count the bond kick that a static contact cancels every
+    # step, dt^2 F M^-1 F / 2, as dissipation.)
+    uf0, uw0 = relative_velocities(model, contacts, v, w)
+    uf1, uw1 = relative_velocities(model, contacts, v_new, w_new)
+    contact_loss = -0.5 * (jnp.sum(pf * (uf0 + uf1)) + jnp.sum(pw * (uw0 + uw1)))
+    wall_work = jnp.sum(pw[:, 0] * contacts.wall_speed)
+    jw = jnp.einsum("wm,wmd->wd", pw, contacts.wall_frame)
+    wall_impulse = jnp.zeros((n_walls, 3), jw.dtype).at[model.wall_index].add(jw)
+    end_gap = jnp.concatenate([
+        jnp.where(model.face_mask, contacts.face_gap + theta * dt * uf1[..., 0], jnp.inf).ravel(),
+        jnp.where(model.wall_mask, contacts.wall_gap + theta * dt * uw1[:, 0], jnp.inf),
+    ])
+    penetration = jnp.maximum(-jnp.min(end_gap, initial=jnp.inf), 0.0)
+
+    bad = jnp.array([
+        ~jnp.isfinite(jnp.sum(v_new)), ~jnp.isfinite(jnp.sum(w_new)),
+        ~jnp.isfinite(jnp.sum(pf) + jnp.sum(pw)), ~jnp.isfinite(jnp.sum(disp_new)),
+        ~jnp.isfinite(jnp.sum(force) + jnp.sum(torque)),
+    ])
+    first_bad = jnp.where(jnp.any(bad), jnp.argmax(bad) + 1, 0).astype(jnp.int32)
+    new_bad = (state.bad_step < 0) & (first_bad > 0)
+
+    new_state = state.replace(
+        displacement=disp_new,
+        rotation=rot_new,
+        velocity=v_new,
+        angular_velocity=w_new,
+        bond_intact=intact,
+        bond_break_step=jnp.where(broken_now, state.step, state.bond_break_step),
+        bond_break_mode=jnp.where(broken_now, mode, state.bond_break_mode),
+        face_impulse=pf,
+        wall_impulse=pw,
+        step=state.step + 1,
+        work=state.work + wall_work,
+        dissipated=state.dissipated + dt * damping_power + contact_loss + released,
+        bad_step=jnp.where(new_bad, state.step, state.bad_step),
+        bad_quantity=jnp.where(new_bad, first_bad, state.bad_quantity),
+    )
+    return new_state, StepInfo(wall_impulse=wall_impulse, iterations=iters, residual=res, penetration=penetration)

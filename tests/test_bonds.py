@@ -1,0 +1,171 @@
+"""Cohesive bonds against analytic references: a two-cell bond, objectivity, and the uniaxial
+patch test of a rigid-body-spring network (elastic uniformity: E = k*, nu = 0 for k_t = k_n)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+import jaxcrush as jc
+from jaxcrush import _rotation as rot
+from jaxcrush._bonds import bond_geometry, bond_update, stretch_at
+from jaxcrush._contacts import contact_geometry
+from jaxcrush._simulate import prepare
+from jaxcrush._state import SHEAR_S, SHEAR_T, TENSION, initial_state
+from jaxcrush._step import step
+
+FREE = jc.Scene(walls=(), wall_friction=False)
+
+
+def free_params(**kw):
+    return jc.Params(mu_walls=0.0, **kw)
+
+
+@pytest.fixture(scope="module")
+def pair():
+    # Two unit-area box cells; seeds at the centroids, l0 = 0.5, S = 1, k = k* S / l0 = 2 k*.
+    return jc.tessellate(np.array([[0.25, 0.5, 0.5], [0.75, 0.5, 0.5]]), jc.Box())
+
+
+def forces(model, params, scene, state, u, q, v=None, w=None):
+    n = model.mass.shape[0]
+    v = jnp.zeros((n, 3)) if v is None else v
+    w = jnp.zeros((n, 3)) if w is None else w
+    geo = bond_geometry(model, u, q)
+    return bond_update(model, params, scene, state, geo, u, q, v, w)
+
+
+@pytest.mark.parametrize("mode", ["points", "energy"])
+@pytest.mark.parametrize("axis, brk", [(0, TENSION), (1, SHEAR_T), (2, SHEAR_S)])
+def test_two_cell_bond_force_and_exact_break(pair, mode, axis, brk):
+    scene = FREE.replace(bond_forces=mode)
+    params = free_params(k_n=1.3, k_t=0.7, sigma_n=4e-3, sigma_t=6e-3)
+    model, params, _ = prepare(pair, scene, params)
+    state = initial_state(model, scene)
+    direction = np.asarray(model.bond_frame[0, axis])
+    k_star = [1.3, 0.7, 0.7][axis]
+    d_max = 0.5 * [4e-3, 6e-3, 6e-3][axis] / k_star
+    q0 = state.rotation
+    for delta, broken in ((0.3 * d_max, False), (d_max * (1 - 1e-9), False), (d_max * (1 + 1e-9), True)):
+        u = jnp.zeros((2, 3)).at[1].set(delta * direction)
+        force, torque, intact, now, mode_now, _, released = forces(model, params, scene, state, u, q0)
+        assert bool(now[0]) == broken
+        if broken:
+            assert int(mode_now[0]) == brk
+            assert float(released) == pytest.approx(0.5 * 2 * k_star * delta**2, rel=1e-12)
+            np.testing.assert_array_equal(force, 0.0)
+        else:
+            np.testing.assert_allclose(force[1], -2 * k_star * delta * direction, rtol=1e-12, atol=1e-18)
+            np.testing.assert_allclose(force[0], -force[1], rtol=1e-12)
+            # "energy": the frame turns with the pair, so shear also loads its rotation,
+            # -k Delta (l0 / 2) (e x n0) on each cell; "points": forces at the seeds only.
+            expect = 0.0
+            if mode == "energy":
+                expect = -2 * k_star * delta * 0.25 * np.cross(direction, np.asarray(model.bond_frame[0, 0]))
+            np.testing.assert_allclose(torque, np.broadcast_to(expect, (2, 3)), atol=1e-14 * delta)
+    # Broken is for good: back at zero stretch, a broken bond stays broken.
+    state = state.replace(bond_intact=jnp.zeros(1, bool))
+    force = forces(model, params, scene, state, jnp.zeros((2, 3)), q0)[0]
+    np.testing.assert_array_equal(force, 0.0)
+
+
+def test_free_oscillation_has_the_damping_ratio(pair):
+    xi = 0.1
+    scene = FREE.replace(bond_tangential=False)
+    params = free_params(k_t=0.0, damping=xi, sigma_n=10.0)
+    model, params, info = prepare(pair, scene, params)
+    omega = np.sqrt(2.0 / float(model.bond_mred[0]))  # k = 2, m_red = m / 2
+    model = model.replace(face_mask=jnp.zeros_like(model.face_mask),  # the bond alone
+                          dt=jnp.asarray(2 * np.pi / omega / 400))
+    state = initial_state(model, scene)
+    state = state.replace(displacement=jnp.array([[-1e-3, 0, 0], [1e-3, 0, 0]]))
+    run = jax.jit(lambda s: jax.lax.scan(lambda c, _: (step(scene, model, params, c)[0], c.displacement[1, 0]),
+                                         s, None, length=2400)[1])
+    x = np.asarray(run(state))
+    peaks = np.flatnonzero((x[1:-1] > x[:-2]) & (x[1:-1] >= x[2:])) + 1
+    ratios = np.log(x[peaks[:-1]] / x[peaks[1:]])
+    measured = ratios / np.sqrt(4 * np.pi**2 + ratios**2)
+    np.testing.assert_allclose(measured, xi, rtol=0.02)
+    period = np.diff(peaks).mean() * float(model.dt)
+    assert period == pytest.approx(2 * np.pi / (omega * np.sqrt(1 - xi**2)), rel=0.01)
+
+
+@pytest.mark.parametrize("mode", ["points", "energy"])
+def test_rigid_motion_creates_no_bond_force(mode):
+    tess = jc.tessellate_cylinder(60, seed=4)
+    scene = jc.Scene.diametral("A", bond_forces=mode)
+    model, params, _ = prepare(tess, scene)
+    state = initial_state(model, scene)
+    r = Rotation.from_rotvec([0.3, -0.5, 0.2])
+    x0 = tess.centroid
+    u = jnp.asarray(r.apply(x0) - x0 + np.array([0.1, -0.2, 0.05]))
+    xyzw = r.as_quat()
+    q = jnp.tile(jnp.asarray([xyzw[3], *xyzw[:3]]), (60, 1))
+    stretch = stretch_at(model, u, q, 3)
+    assert np.abs(stretch).max() < 1e-15
+    force, torque = forces(model, params, scene, state, u, q)[:2]
+    assert np.abs(force).max() < 1e-15 and np.abs(torque).max() < 1e-16
+    if mode == "energy":
+        # The stretch rates are objective too: a rigid spin loads no dashpot.
+        spin = jnp.asarray([0.2, 0.1, -0.3])
+        v = jnp.cross(spin, jnp.asarray(x0) + u) + jnp.asarray([0.01, 0.0, 0.0])
+        w = jnp.tile(spin, (60, 1))
+        force, torque = forces(model, params, scene, state, u, q, v, w)[:2]
+        assert np.abs(force).max() < 1e-15 and np.abs(torque).max() < 1e-15
+
+
+@pytest.mark.parametrize("mode", ["points", "energy"])
+def test_uniaxial_tension_patch_test(mode):
+    """k_t = k_n: the tangent stiffness of the bonds, solved with the two end slabs pulled
+    apart, gives E = k* and nu = 0 (elastic uniformity: the affine field is the solution).
+
+    The rotations are held: in the paper's model (forces at the seeds) turning the cells about
+    their seeds turns the bond frames at no cost and unloads the bonds; only the face
+    contacts stop it (DESIGN.md section 3). The affine solution opens every face point, so it
+    is an equilibrium of the full model with idle contacts."""
+    dom = jc.Box([0, 0, 0], [2.0, 1.0, 1.0])
+    tess = jc.tessellate(jc.random_seeds(dom, 300, seed=6, min_distance=0.08), dom)
+    scene = jc.Scene(walls=(), wall_friction=False, bond_forces=mode)
+    params = free_params(k_n=1.0, k_t=1.0, sigma_n=1e3, sigma_t=1e3)
+    model, params, _ = prepare(tess, scene, params)
+    state = initial_state(model, scene)
+    n = tess.n_cells
+    q_id = state.rotation
+
+    def generalized_force(x):
+        u, spin = x[: 3 * n].reshape(n, 3), x[3 * n:].reshape(n, 3)
+        f, t = forces(model, params, scene, state, u, rot.integrate(q_id, spin, 1.0))[:2]
+        return jnp.concatenate([f.ravel(), t.ravel()])
+
+    stiffness = -np.asarray(jax.jacfwd(generalized_force)(jnp.zeros(6 * n)))
+    eps = 1e-4
+    seed_x = tess.seeds[:, 0]
+    left, right = seed_x < 0.2, seed_x > 1.8
+    fixed = np.zeros(6 * n, bool)
+    fixed[3 * np.flatnonzero(left | right)] = True  # x displacement of the slab cells
+    fixed[3 * n:] = True  # rotations held
+    value = np.zeros(6 * n)
+    value[3 * np.arange(n)] = eps * seed_x  # prescribed: the seeds' affine displacement
+    free = ~fixed
+    rhs = -stiffness[np.ix_(free, fixed)] @ value[fixed]
+    sol = value.copy()
+    # lstsq: lateral rigid translations are free (singular, consistent system).
+    sol[free] = np.linalg.lstsq(stiffness[np.ix_(free, free)], rhs, rcond=None)[0]
+    reaction = (stiffness @ sol)[: 3 * n].reshape(n, 3)
+    young = reaction[right, 0].sum() / 1.0 / eps  # cross-section 1 x 1
+    assert young == pytest.approx(1.0, rel=0.01), young
+    u = sol[: 3 * n].reshape(n, 3)
+    inner = ~(left | right)
+    for axis in (1, 2):
+        nu = -np.polyfit(tess.seeds[inner, axis], u[inner, axis], 1)[0] / eps
+        assert abs(nu) < 0.02, nu
+    # In tension no face closes: away from the ends (where the end facets make the field
+    # non-affine) every face point opens, so the contacts stay idle.
+    u_dev = jnp.asarray(u)
+    con = contact_geometry(model, params, scene, u_dev, q_id, bond_geometry(model, u_dev, q_id)[0],
+                           0.0, model.inv_inertia)
+    middle = (seed_x > 0.5) & (seed_x < 1.5)
+    between_inner = middle[tess.face_cells].all(axis=1)
+    gaps = np.where(np.asarray(con.face_mask), np.asarray(con.face_gap), np.inf)[between_inner]
+    assert gaps.min() > -1e-12
