@@ -1,4 +1,12 @@
-"""jaxcrush: grain crushing with rigid Voronoi cells, cohesive bonds and contact dynamics in JAX."""
+"""jaxcrush: grain crushing with rigid Voronoi cells, cohesive bonds and contact dynamics in JAX.
+
+Importing jaxcrush turns on JAX's 64-bit mode (``jax_enable_x64``): the default precision of a
+``Scene`` is float64, and float32 scenes cast everything explicitly.
+"""
+
+import jax as _jax
+
+_jax.config.update("jax_enable_x64", True)
 
 from ._domain import Box, Polytope, Prism
 from ._params import Params

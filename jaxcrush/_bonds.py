@@ -20,6 +20,7 @@ import jax
 import jax.numpy as jnp
 
 from . import _rotation as rot
+from . import _vec as vec
 from ._reduce import scatter_add
 from ._state import SHEAR_S, SHEAR_T, TENSION
 
@@ -52,9 +53,9 @@ def bond_stretch(model, frame, frame_change, delta, n_comp: int):
     Written as ``l0 n0 . (frame - frame0) + delta . frame`` so that nothing of size l0
     cancels (float32 keeps the precision of the small stretches).
     """
-    n0 = model.bond_frame[:, 0]
+    n0 = model.bond_frame[:, None, 0]
     fc, fr = frame_change[:, :n_comp], frame[:, :n_comp]
-    return model.bond_length[:, None] * jnp.einsum("bd,bid->bi", n0, fc) + jnp.einsum("bd,bid->bi", delta, fr)
+    return model.bond_length[:, None] * vec.dot(n0, fc) + vec.dot(delta[:, None], fr)
 
 
 def _stiffness(model, params, n_comp):
@@ -117,9 +118,9 @@ def bond_update(model, params, scene, state, geometry, displacement, rotation, v
     else:
         stretch = bond_stretch(model, frame, frame_change, delta, n_comp)
         arm = model.bond_arm + arm_change
-        rel_v = (velocity[q] + jnp.cross(angular_velocity[q], arm[:, 1])
-                 - velocity[p] - jnp.cross(angular_velocity[p], arm[:, 0]))
-        rate = jnp.einsum("bd,bid->bi", rel_v, frame[:, :n_comp])
+        rel_v = (velocity[q] + vec.cross(angular_velocity[q], arm[:, 1])
+                 - velocity[p] - vec.cross(angular_velocity[p], arm[:, 0]))
+        rate = vec.dot(rel_v[:, None], frame[:, :n_comp])
     k_star, k = _stiffness(model, params, n_comp)
     # Stress-based test k* Delta / l0 >= sigma: no division, so k_t* = 0 never breaks.
     load = k_star * jnp.concatenate([stretch[:, :1], jnp.abs(stretch[:, 1:])], axis=1)
@@ -135,9 +136,12 @@ def bond_update(model, params, scene, state, geometry, displacement, rotation, v
         grad_u, grad_spin = jax.linear_transpose(linear, displacement, spin0)(tension)
         force, torque = -grad_u, -grad_spin
     else:
-        f = -jnp.einsum("bi,bid->bd", tension, frame[:, :n_comp])
-        force = scatter_add(f, q, n) - scatter_add(f, p, n)
-        torque = scatter_add(jnp.cross(arm[:, 1], f), q, n) - scatter_add(jnp.cross(arm[:, 0], f), p, n)
+        f = -vec.combine(tension, frame[:, :n_comp])
+        both = scatter_add(jnp.concatenate([
+            jnp.concatenate([f, vec.cross(arm[:, 1], f)], axis=1),
+            -jnp.concatenate([f, vec.cross(arm[:, 0], f)], axis=1),
+        ]), jnp.concatenate([q, p]), n)
+        force, torque = both[:, :3], both[:, 3:]
     damping_power = jnp.sum(jnp.where(intact[:, None], eta * rate**2, 0.0))
     released = 0.5 * jnp.sum(jnp.where(broken_now[:, None], k * stretch**2, 0.0))
     return force, torque, intact, broken_now, mode, damping_power, released

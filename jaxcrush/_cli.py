@@ -7,34 +7,64 @@ import pathlib
 import sys
 import time
 
-from ._export import cells_mesh, write_vtu
+import numpy as np
+
+from ._export import cells_mesh, faces_mesh, write_vtu
+from ._plot import plot_force_displacement
+from ._scene import Scene
+from ._simulate import simulate
 from ._tessellation import tessellate_cylinder
 
 DEFAULT_CELLS = 500
 
 
 def _cmd_run(args) -> int:
+    scene = Scene.diametral(args.case, dtype=args.dtype)
     out = pathlib.Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     tess = tessellate_cylinder(args.cells, seed=args.seed)
-    elapsed = time.perf_counter() - t0
-    print(f"tessellated the default grain (prism d=1, t=0.5, 290 sides) in {elapsed:.2f} s")
-    for key, value in tess.stats().items():
-        print(f"  {key:>20}: {value:.6g}" if isinstance(value, float) else f"  {key:>20}: {value}")
-    path = out / "grain.vtu"
-    write_vtu(path, cells_mesh(tess))
-    print(f"wrote {path}")
+    print(f"tessellated the grain (prism d=1, t=0.5, 290 sides, N={tess.n_cells}, "
+          f"{tess.n_faces} bonds) in {time.perf_counter() - t0:.2f} s")
+    res = simulate(tess, scene, max_displacement=args.max_displacement, progress=not args.quiet)
+    out.mkdir(parents=True, exist_ok=True)
+    print(f"diametral test, case {args.case}: {res.status} after {res.steps} steps "
+          f"(dt = {res.dt:.3g}, {res.wall_time:.1f} s + {res.compile_time:.1f} s compile)")
+    print(f"  Fmax = {res.fmax:.5g} k* d^2 at delta_crit = {res.delta_crit:.4g} d; "
+          f"{int(res.broken_count[-1].sum())} bonds broken at the end")
+    columns = np.column_stack([res.top_displacement, res.wall_normal_force, res.wall_tangential_force,
+                               res.broken_count])
+    header = ",".join(["top_displacement"] + [f"{w}_normal_force" for w in res.wall_names]
+                      + [f"{w}_tangential_force" for w in res.wall_names]
+                      + ["broken_tension", "broken_shear_t", "broken_shear_s"])
+    np.savetxt(out / "curve.csv", columns, delimiter=",", header=header, comments="")
+    plot_force_displacement(res, out / "force_displacement.png")
+    broken = np.flatnonzero(res.bond_break_step >= 0)
+    rotation = _rotation_matrices(res.rotation)
+    write_vtu(out / "cells.vtu", cells_mesh(tess, res.displacement, rotation,
+                                            cell_data={"displacement": res.displacement}))
+    write_vtu(out / "crack.vtu", faces_mesh(tess, broken, cell_data={
+        "break_step": res.bond_break_step[broken], "break_mode": res.bond_break_mode[broken]}))
+    print(f"wrote {out}/curve.csv, force_displacement.png, cells.vtu (final state), crack.vtu (broken faces)")
     return 0
+
+
+def _rotation_matrices(rotvec: np.ndarray) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_rotvec(rotvec).as_matrix()
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="jaxcrush", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
-    run = sub.add_parser("run", help="the default job: tessellate the default grain and write it")
+    run = sub.add_parser("run", help="the default job: a diametral crushing test of the default grain")
     run.add_argument("--cells", type=int, default=DEFAULT_CELLS, help="number of Voronoi cells")
     run.add_argument("--seed", type=int, default=0, help="random seed of the tessellation")
+    run.add_argument("--case", choices=["A", "B"], default="A", help="the paper's material case")
+    run.add_argument("--dtype", choices=["float64", "float32"], default="float64")
+    run.add_argument("--max-displacement", type=float, default=6e-3, help="stop after this top-wall travel (d)")
     run.add_argument("--out", default="out", help="output directory")
+    run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=_cmd_run)
     args = parser.parse_args(argv)
     try:

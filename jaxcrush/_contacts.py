@@ -14,6 +14,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from . import _rotation as rot
+from . import _vec as vec
 from ._pytree import pytree_dataclass
 from ._reduce import scatter_add
 
@@ -22,22 +23,29 @@ __all__ = ["Contacts", "contact_geometry"]
 
 @pytree_dataclass
 class Contacts:
-    """The contact problem of one step, frozen at the configuration where it is posed.
+    """The contact problem of one step, frozen at the configuration where it is posed, in
+    Jacobian form: a point's relative velocity along its frame row m is
+    ``e_m . (v_q - v_p) + g_q,m . w_q - g_p,m . w_p`` with ``g = arm x e_m``.
 
-    Face points ``[b, k]``: ``face_frame [b, m, 3]`` (rows n (, t, s)), ``face_arm
-    [b, k, 2, 3]`` (point minus centroid of p and q, current), ``face_gap``, ``face_rho``
-    (Jacobi step over the point's effective inverse mass), ``face_mask``.
-    Wall points ``[w]``: ``wall_frame [w, m, 3]``, ``wall_arm [w, 3]``, ``wall_gap``,
+    Face points ``[b, k]``: ``face_frame [b, m, 3]`` (rows n (, t, s) of the bond frame),
+    ``face_ang [b, k, 2, m, 3]`` (arm x e for p and q), ``face_gap``, ``face_rho``,
+    ``face_mask``.
+    Wall points ``[w]``: ``wall_frame [w, m, 3]``, ``wall_ang [w, m, 3]``, ``wall_gap``,
     ``wall_speed`` (of the wall along its normal), ``wall_rho``, ``wall_mask``.
+
+    ``rho`` is the Jacobi step over the point's effective inverse mass along n times its
+    multiplicity (the points of its face, or of its cell on its wall): their rows of the
+    Delassus operator are nearly parallel, so that an unscaled Jacobi step would overshoot
+    by about that factor.
     """
 
     face_frame: jnp.ndarray
-    face_arm: jnp.ndarray
+    face_ang: jnp.ndarray
     face_gap: jnp.ndarray
     face_rho: jnp.ndarray
     face_mask: jnp.ndarray
     wall_frame: jnp.ndarray
-    wall_arm: jnp.ndarray
+    wall_ang: jnp.ndarray
     wall_gap: jnp.ndarray
     wall_speed: jnp.ndarray
     wall_rho: jnp.ndarray
@@ -61,70 +69,69 @@ def contact_geometry(model, params, scene, displacement, rotation, bond_frame, t
                         rot.rotate_minus_identity(rotation[q][:, None, :], arm0[:, :, 1])], axis=2)
     arm = arm0 + change
     sep = (displacement[q] - displacement[p])[:, None, :] + change[:, :, 1] - change[:, :, 0]
-    normal = bond_frame[:, 0]
-    face_gap = jnp.einsum("bkd,bd->bk", sep, normal)
+    frame = bond_frame[:, :m_f]
+    face_gap = vec.dot(sep, bond_frame[:, None, 0])
+    ang = vec.cross(arm[:, :, :, None, :], frame[:, None, None, :, :])  # [b, k, 2, m, 3]
     inv_mass = 1.0 / model.mass
-    face_w = (inv_mass[p] + inv_mass[q])[:, None] + _angular_term(arm[:, :, 0], normal[:, None], inv_inertia[p][:, None]) \
-        + _angular_term(arm[:, :, 1], normal[:, None], inv_inertia[q][:, None])
+    inv_i = jnp.stack([inv_inertia[p], inv_inertia[q]], axis=1)[:, None]  # [b, 1, 2, 3, 3]
+    ang_n = ang[:, :, :, 0]
+    face_w = (inv_mass[p] + inv_mass[q])[:, None] + vec.sum_axis(vec.dot(ang_n, vec.matvec(inv_i, ang_n)), axis=2)
 
     c = model.wall_cell
     w_arm = model.wall_arm + rot.rotate_minus_identity(rotation[c], model.wall_arm)
     w_normal = model.wall_normal[model.wall_index]
     speed = params.velocity * model.wall_moving[model.wall_index]
-    travel = speed * time
-    wall_gap = model.wall_gap0 + jnp.einsum("wd,wd->w", displacement[c] + w_arm - model.wall_arm, w_normal) - travel
+    wall_gap = model.wall_gap0 + vec.dot(displacement[c] + w_arm - model.wall_arm, w_normal) - speed * time
     wall_frame = jnp.concatenate([w_normal[:, None], model.wall_tangents[model.wall_index]], axis=1)[:, :m_w]
-    wall_w = inv_mass[c] + _angular_term(w_arm, w_normal, inv_inertia[c])
+    wall_ang = vec.cross(w_arm[:, None, :], wall_frame)
+    wall_w = inv_mass[c] + vec.dot(wall_ang[:, 0], vec.matvec(inv_inertia[c], wall_ang[:, 0]))
     return Contacts(
-        face_frame=bond_frame[:, :m_f],
-        face_arm=arm,
+        face_frame=frame,
+        face_ang=ang,
         face_gap=face_gap,
-        face_rho=model.jacobi_step / face_w,
+        face_rho=model.jacobi_step / (face_w * vec.sum_axis(model.face_mask.astype(face_w.dtype), axis=1)[:, None]),
         face_mask=model.face_mask,
         wall_frame=wall_frame,
-        wall_arm=w_arm,
+        wall_ang=wall_ang,
         wall_gap=wall_gap,
         wall_speed=speed,
-        wall_rho=model.jacobi_step / wall_w,
+        wall_rho=model.jacobi_step / (wall_w * model.wall_multiplicity),
         wall_mask=model.wall_mask,
     )
 
 
-def _angular_term(arm, direction, inv_inertia):
-    """``(a x d) . I^-1 (a x d)`` broadcast over leading axes."""
-    ad = jnp.cross(arm, jnp.broadcast_to(direction, arm.shape))
-    return jnp.einsum("...i,...ij,...j->...", ad, inv_inertia, ad)
-
-
 def impulses_to_cells(model, contacts: Contacts, face_impulse, wall_impulse):
-    """Net impulse ``[n, 3]`` and angular impulse ``[n, 3]`` on the cells.
+    """Net ``[n, 6]`` (impulse, angular impulse) on the cells, in one scatter.
 
     ``face_impulse [b, k, m]`` acts on q (minus on p); ``wall_impulse [w, m]`` on the cell.
     """
     n = model.mass.shape[0]
     p, q = model.bond_cells[:, 0], model.bond_cells[:, 1]
-    j = jnp.einsum("bkm,bmd->bkd", face_impulse * contacts.face_mask[..., None], contacts.face_frame)
-    f = j.sum(axis=1)
-    tq = jnp.cross(contacts.face_arm[:, :, 1], j).sum(axis=1)
-    tp = jnp.cross(contacts.face_arm[:, :, 0], j).sum(axis=1)
-    jw = jnp.einsum("wm,wmd->wd", wall_impulse * contacts.wall_mask[:, None], contacts.wall_frame)
-    tw = jnp.cross(contacts.wall_arm, jw)
-    c = model.wall_cell
-    lin = scatter_add(f, q, n) - scatter_add(f, p, n) + scatter_add(jw, c, n)
-    ang = scatter_add(tq, q, n) - scatter_add(tp, p, n) + scatter_add(tw, c, n)
-    return lin, ang
+    pf = face_impulse * contacts.face_mask[..., None]
+    lin = vec.combine(vec.sum_axis(pf, axis=1), contacts.face_frame)  # [b, 3]
+    ang = vec.sum_axis(vec.combine(pf[:, :, None, :], contacts.face_ang), axis=1)  # [b, 2, 3]
+    pw = wall_impulse * contacts.wall_mask[:, None]
+    w_lin = vec.combine(pw, contacts.wall_frame)
+    w_ang = vec.combine(pw, contacts.wall_ang)
+    values = jnp.concatenate([
+        jnp.concatenate([lin, ang[:, 1]], axis=1),
+        -jnp.concatenate([lin, ang[:, 0]], axis=1),
+        jnp.concatenate([w_lin, w_ang], axis=1),
+    ])
+    index = jnp.concatenate([q, p, model.wall_cell])
+    return scatter_add(values, index, n)
 
 
-def relative_velocities(model, contacts: Contacts, velocity, angular_velocity):
-    """Relative velocities at the points in their frames: ``[b, k, m]`` (q minus p) and
-    ``[w, m]`` (cell minus wall)."""
+def relative_velocities(model, contacts: Contacts, velocity6):
+    """Relative velocities at the points in their frames, from ``velocity6 [n, 6]`` (v, w):
+    ``[b, k, m]`` (q minus p) and ``[w, m]`` (cell minus wall)."""
     p, q = model.bond_cells[:, 0], model.bond_cells[:, 1]
-    arm = contacts.face_arm
-    vq = velocity[q][:, None] + jnp.cross(angular_velocity[q][:, None], arm[:, :, 1])
-    vp = velocity[p][:, None] + jnp.cross(angular_velocity[p][:, None], arm[:, :, 0])
-    u_face = jnp.einsum("bkd,bmd->bkm", vq - vp, contacts.face_frame)
-    c = model.wall_cell
-    vc = velocity[c] + jnp.cross(angular_velocity[c], contacts.wall_arm)
-    u_wall = jnp.einsum("wd,wmd->wm", vc, contacts.wall_frame)
+    vp, vq = velocity6[p], velocity6[q]
+    lin = vec.dot(contacts.face_frame, (vq[:, :3] - vp[:, :3])[:, None, :])  # [b, m]
+    ang = (vec.dot(contacts.face_ang[:, :, 1], vq[:, None, None, 3:])
+           - vec.dot(contacts.face_ang[:, :, 0], vp[:, None, None, 3:]))  # [b, k, m]
+    u_face = lin[:, None, :] + ang
+    vc = velocity6[model.wall_cell]
+    u_wall = vec.dot(contacts.wall_frame, vc[:, None, :3]) + vec.dot(contacts.wall_ang, vc[:, None, 3:])
     u_wall = u_wall.at[:, 0].add(-contacts.wall_speed)
     return u_face, u_wall

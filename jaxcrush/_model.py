@@ -15,7 +15,7 @@ from . import _geometry as geo
 from ._contact_points import face_points, wall_candidates
 from ._pytree import pytree_dataclass
 
-__all__ = ["Model", "build_model", "pad_model", "capacities", "to_device"]
+__all__ = ["Model", "build_model", "pad_model", "capacities", "stack_models", "to_device"]
 
 
 @pytree_dataclass
@@ -34,7 +34,8 @@ class Model:
     ``face_mask [b, k]``; a point of face i uses bond i's frame.
 
     Wall contact points ``[w]``: ``wall_cell``, ``wall_index``, ``wall_arm [w, 3]`` point
-    minus centroid, ``wall_gap0 [w]`` initial gap, ``wall_mask``.
+    minus centroid, ``wall_gap0 [w]`` initial gap, ``wall_mask``, ``wall_multiplicity [w]``
+    (points of the same cell on the same wall; see ``_solver`` for its use).
 
     Walls ``[n_walls]``: ``wall_normal [n_walls, 3]`` (into the grain),
     ``wall_tangents [n_walls, 2, 3]``, ``wall_moving [n_walls]`` (1.0 or 0.0).
@@ -60,6 +61,7 @@ class Model:
     wall_arm: np.ndarray
     wall_gap0: np.ndarray
     wall_mask: np.ndarray
+    wall_multiplicity: np.ndarray
     wall_normal: np.ndarray
     wall_tangents: np.ndarray
     wall_moving: np.ndarray
@@ -123,12 +125,21 @@ def build_model(tess, scene, dt: float = 1.0, jacobi_step: float = 1.0) -> Model
         wall_arm=np.concatenate(w_arm + [np.zeros((0, 3))]),
         wall_gap0=np.concatenate(w_gap + [np.zeros(0)]),
         wall_mask=np.ones(sum(len(c) for c in w_cell), bool),
+        wall_multiplicity=_group_sizes(np.concatenate(w_cell + [np.zeros(0)]), np.concatenate(w_index + [np.zeros(0)])),
         wall_normal=w_normal,
         wall_tangents=np.stack([e1, e2], axis=1),
         wall_moving=np.array([1.0 if w.moving else 0.0 for w in scene.walls], dtype=float),
         dt=np.asarray(dt, dtype=float),
         jacobi_step=np.asarray(jacobi_step, dtype=float),
     )
+
+
+def _group_sizes(cell, wall) -> np.ndarray:
+    """``[w]`` how many wall points share each point's (cell, wall)."""
+    if len(cell) == 0:
+        return np.zeros(0)
+    _, inverse, counts = np.unique(np.c_[cell, wall], axis=0, return_inverse=True, return_counts=True)
+    return counts[inverse.ravel()].astype(float)
 
 
 def capacities(model: Model) -> dict:
@@ -175,7 +186,16 @@ def pad_model(model: Model, n_cells: int, n_bonds: int, points_per_face: int, n_
         wall_arm=grow(model.wall_arm, [(0, dw)]),
         wall_gap0=grow(model.wall_gap0, [(0, dw)], 1.0),
         wall_mask=grow(model.wall_mask, [(0, dw)], False),
+        wall_multiplicity=grow(model.wall_multiplicity, [(0, dw)], 1.0),
     )
+
+
+def stack_models(models) -> Model:
+    """Host models padded to their common capacities and stacked on a leading member axis."""
+    caps = [capacities(m) for m in models]
+    common = {k: max(c[k] for c in caps) for k in caps[0]}
+    padded = [pad_model(m, **common) for m in models]
+    return jax.tree_util.tree_map(lambda *xs: np.stack(xs), *padded)
 
 
 def to_device(model: Model, dtype) -> Model:

@@ -12,6 +12,7 @@ import functools
 import jax
 import jax.numpy as jnp
 
+from . import _vec as vec
 from ._bonds import bond_geometry, bond_stretch, elastic_energy
 from ._step import step, world_tensor
 
@@ -26,9 +27,9 @@ RECORD_FIELDS = (
 
 def kinetic_energy(model, state):
     inertia = world_tensor(state.rotation, model.inertia)
-    lin = 0.5 * jnp.sum(model.mass * jnp.sum(state.velocity**2, axis=1))
+    lin = 0.5 * jnp.sum(model.mass * vec.dot(state.velocity, state.velocity))
     w = state.angular_velocity
-    ang = 0.5 * jnp.sum(jnp.einsum("ni,nij,nj->n", w, inertia, w))
+    ang = 0.5 * jnp.sum(vec.dot(w, vec.matvec(inertia, w)))
     return lin + ang
 
 
@@ -37,7 +38,7 @@ def _record(scene, model, params, state, wall_impulse, iterations, residual, pen
     frame, frame_change, _, delta = bond_geometry(model, state.displacement, state.rotation)
     stretch = bond_stretch(model, frame, frame_change, delta, n_comp)
     duration = record_every * model.dt
-    normal = jnp.einsum("wd,wd->w", wall_impulse, model.wall_normal)
+    normal = vec.dot(wall_impulse, model.wall_normal)
     tangential = wall_impulse - normal[:, None] * model.wall_normal
     time = state.step * model.dt
     broken = model.bond_mask & ~state.bond_intact
@@ -46,7 +47,7 @@ def _record(scene, model, params, state, wall_impulse, iterations, residual, pen
         time=time,
         top_displacement=params.velocity * time,
         wall_normal_force=normal / duration,
-        wall_tangential_force=jnp.sqrt(jnp.sum(tangential**2, axis=1)) / duration,
+        wall_tangential_force=jnp.sqrt(vec.dot(tangential, tangential)) / duration,
         broken_count=counts.astype(jnp.int32),
         kinetic_energy=kinetic_energy(model, state),
         elastic_energy=elastic_energy(model, params, stretch, state.bond_intact, n_comp),

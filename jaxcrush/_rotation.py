@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from . import _vec as vec
+
 __all__ = ["quat_mul", "quat_exp", "rotate_minus_identity", "rotate", "matrix", "matrix_minus_identity",
            "mean_rotation", "integrate"]
 
@@ -17,15 +19,15 @@ def quat_mul(a, b):
     """Hamilton product ``a * b`` of ``[..., 4]`` quaternions."""
     aw, ae = a[..., :1], a[..., 1:]
     bw, be = b[..., :1], b[..., 1:]
-    w = aw * bw - jnp.sum(ae * be, axis=-1, keepdims=True)
-    e = aw * be + bw * ae + jnp.cross(ae, be)
+    w = aw * bw - vec.dot(ae, be)[..., None]
+    e = aw * be + bw * ae + vec.cross(ae, be)
     return jnp.concatenate([w, e], axis=-1)
 
 
 def quat_exp(omega, h):
     """The rotation by ``omega [..., 3] * h`` (angle |omega| h about omega) as a quaternion."""
     # A norm with a finite derivative at omega = 0 (the state starts at rest).
-    sq = jnp.sum(omega * omega, axis=-1, keepdims=True)
+    sq = vec.dot(omega, omega)[..., None]
     angle = jnp.where(sq > 0, jnp.sqrt(jnp.where(sq > 0, sq, 1.0)), 0.0) * h
     # sin(a/2)/|omega| = (h/2) sinc(a/2), finite and smooth at a = 0 (jnp.sinc(x) = sin(pi x)/(pi x)).
     e = 0.5 * h * jnp.sinc(angle / (2 * jnp.pi)) * omega
@@ -36,14 +38,14 @@ def integrate(q, omega, h):
     """``exp(omega h) * q``: rotate by the world-frame angular velocity ``omega`` over ``h``,
     renormalised so that round-off does not accumulate in the norm."""
     out = quat_mul(quat_exp(omega, h), q)
-    return out / jnp.linalg.norm(out, axis=-1, keepdims=True)
+    return out / jnp.sqrt(_dot4(out, out))[..., None]
 
 
 def rotate_minus_identity(q, r):
     """``(R(q) - I) r`` for ``q [..., 4]``, ``r [..., 3]``, without cancellation."""
     w, e = q[..., :1], q[..., 1:]
-    c = jnp.cross(e, r)
-    return 2.0 * (w * c + jnp.cross(e, c))
+    c = vec.cross(e, r)
+    return 2.0 * (w * c + vec.cross(e, c))
 
 
 def rotate(q, r):
@@ -61,7 +63,7 @@ def matrix_minus_identity(q):
         jnp.stack([z, zero, -x], -1),
         jnp.stack([-y, x, zero], -1),
     ], -2)
-    return 2.0 * (w[..., None, None] * skew + skew @ skew)
+    return 2.0 * (w[..., None, None] * skew + vec.matmul(skew, skew))
 
 
 def matrix(q):
@@ -72,6 +74,10 @@ def matrix(q):
 def mean_rotation(qa, qb):
     """The rotation half-way between ``qa`` and ``qb`` (normalised quaternion average, sign
     aligned for the double cover); exact for ``qa == qb``."""
-    sign = jnp.where(jnp.sum(qa * qb, axis=-1, keepdims=True) < 0, -1.0, 1.0).astype(qa.dtype)
+    sign = jnp.where(_dot4(qa, qb) < 0, -1.0, 1.0).astype(qa.dtype)[..., None]
     m = qa + sign * qb
-    return m / jnp.linalg.norm(m, axis=-1, keepdims=True)
+    return m / jnp.sqrt(_dot4(m, m))[..., None]
+
+
+def _dot4(a, b):
+    return a[..., 0] * b[..., 0] + vec.dot(a[..., 1:], b[..., 1:])

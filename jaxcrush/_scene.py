@@ -13,9 +13,11 @@ import math
 __all__ = ["Wall", "Solver", "Scene"]
 
 _CASES = ("A", "B")
+_METHODS = ("jacobi", "apgd")
 _DTYPES = ("float32", "float64")
 _POINTS = (1, 3, 4, 0)
 _BOND_FORCES = ("energy", "points")
+_CONTACT_LAWS = ("gap", "velocity")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -55,18 +57,31 @@ class Solver:
     Args:
         max_iter: iteration cap per time step (the loop is fixed-length and freezes once
             converged, so that it vmaps and differentiates).
-        tol: stop when the relative impulse change ``|P_k+1 - P_k| / |P_k+1|`` falls below it.
+        tol: stop when the relative impulse change ``|P_k+1 - P_k| / |P_k+1|`` falls below it;
+            0 (default) runs ``max_iter`` iterations and compiles no stopping test (the
+            change falls only ~1/k, a poor test: DESIGN.md section 3).
         relaxation: the step is ``relaxation / lambda_max(D^-1 W)`` (D the diagonal of the
-            Delassus operator W); must lie in (0, 2) for the frictionless problem to converge.
+            Delassus operator W, scaled by multiplicity); must lie in (0, 2) for Jacobi to
+            converge on the frictionless problem, and at most 1 for APGD. Default: 1.9 for
+            Jacobi, 1.0 for APGD.
         warm_start: start each step from the previous step's impulses.
+        method: ``"apgd"`` (default: Nesterov-accelerated projected gradient with adaptive
+            restart, as in Chrono) or ``"jacobi"`` (projected Jacobi). Both are fully parallel;
+            at N = 500 APGD with 100 iterations is within 0.6 % of the converged Fmax, Jacobi
+            with 30 within 10 % (benchmarks/RESULTS.md).
     """
 
-    max_iter: int = 30
-    tol: float = 1e-6
-    relaxation: float = 1.9
+    max_iter: int = 100
+    tol: float = 0.0
+    relaxation: float | None = None
     warm_start: bool = True
+    method: str = "apgd"
 
     def __post_init__(self):
+        if self.method not in _METHODS:
+            raise ValueError(f"solver method must be one of {_METHODS}, got {self.method!r}")
+        if self.relaxation is None:
+            object.__setattr__(self, "relaxation", 1.9 if self.method == "jacobi" else 1.0)
         if not (isinstance(self.max_iter, int) and self.max_iter >= 1):
             raise ValueError(f"solver max_iter must be an integer >= 1, got {self.max_iter!r}")
         if not (math.isfinite(self.tol) and self.tol >= 0):
@@ -100,7 +115,14 @@ class Scene:
             wall are its contact candidates.
         theta: Moreau-Jean parameter in [0.5, 1]: contact gaps and bond forces are evaluated
             at ``q + (1 - theta) dt v`` and positions advance by ``theta dt v+`` from there.
-        solver: projected-Jacobi settings.
+        contact_law: ``"gap"`` (default): the end-of-step gap stays >= 0 (drift-free;
+            inelastic impacts need theta = 1) or ``"velocity"``: Moreau's velocity-level law
+            (inelastic for any theta; overlaps are not corrected). See ``_solver``.
+        contact_correction: with the gap law, the fraction of an overlap removed per step,
+            in (0, 1].
+        solver: contact-solver settings.
+        gravity: a body acceleration (units of d / tau^2), or None (the paper's scenes: no
+            gravity term is compiled).
         dtype: ``"float64"`` or ``"float32"`` (state stored as displacements from the
             reference configuration, so float32 keeps its precision).
     """
@@ -113,8 +135,11 @@ class Scene:
     wall_friction: bool = True
     points_per_face: int = 4
     wall_window: float = 0.05
-    theta: float = 0.5
+    theta: float = 1.0
+    contact_law: str = "gap"
+    contact_correction: float = 0.2
     solver: Solver = Solver()
+    gravity: tuple[float, float, float] | None = None
     dtype: str = "float64"
 
     def __post_init__(self):
@@ -133,6 +158,15 @@ class Scene:
             raise ValueError(f"wall_window must be a finite number > 0, got {self.wall_window!r}")
         if not (0.5 <= self.theta <= 1.0):
             raise ValueError(f"theta must lie in [0.5, 1], got {self.theta!r}")
+        if not (0 < self.contact_correction <= 1):
+            raise ValueError(f"contact_correction must lie in (0, 1], got {self.contact_correction!r}")
+        if self.contact_law not in _CONTACT_LAWS:
+            raise ValueError(f"contact_law must be one of {_CONTACT_LAWS}, got {self.contact_law!r}")
+        if self.gravity is not None:
+            g = tuple(float(x) for x in self.gravity)
+            if len(g) != 3 or not all(math.isfinite(x) for x in g):
+                raise ValueError(f"gravity must be None or 3 finite numbers, got {self.gravity!r}")
+            object.__setattr__(self, "gravity", g)
         if self.dtype not in _DTYPES:
             raise ValueError(f"dtype must be one of {_DTYPES}, got {self.dtype!r}")
 

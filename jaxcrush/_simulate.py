@@ -15,7 +15,7 @@ from ._records import RECORD_FIELDS, run_records
 from ._state import BAD_NAMES, initial_state
 from ._timestep import jacobi_lambda_max, stability_limit
 
-__all__ = ["Result", "simulate", "prepare"]
+__all__ = ["Result", "simulate", "prepare", "prepare_host"]
 
 
 @dataclasses.dataclass
@@ -81,11 +81,16 @@ def rotation_vector(quat: np.ndarray) -> np.ndarray:
 
 
 def prepare(tessellation, scene, params=None, *, dt=None, dt_safety: float = 0.9, force_dt: bool = False):
-    """Validate and build everything a run needs: ``(model, params, dt_info)``.
+    """Validate and build everything a run needs: ``(model, params, dt_info)``, the model on
+    the device in the scene's dtype (see ``prepare_host``)."""
+    host, params, info = prepare_host(tessellation, scene, params, dt=dt, dt_safety=dt_safety, force_dt=force_dt)
+    return to_device(host, jnp.dtype(scene.dtype)), params, info
 
-    ``model`` is on the device in the scene's dtype, with ``dt`` (default ``dt_safety`` times
-    the stability limit) and the Jacobi step set. A ``dt`` above the limit is refused unless
-    ``force_dt``.
+
+def prepare_host(tessellation, scene, params=None, *, dt=None, dt_safety: float = 0.9, force_dt: bool = False):
+    """Validate and build the host (numpy) model with ``dt`` (default ``dt_safety`` times the
+    stability limit) and the Jacobi step set: ``(model, params, dt_info)``. A ``dt`` above the
+    limit is refused unless ``force_dt``.
     """
     params = Params.for_case(scene.case) if params is None else params
     params.check(scene)
@@ -106,7 +111,7 @@ def prepare(tessellation, scene, params=None, *, dt=None, dt_safety: float = 0.9
     lam = jacobi_lambda_max(host, scene.cell_friction, scene.wall_friction)
     host = host.replace(dt=np.asarray(dt), jacobi_step=np.asarray(scene.solver.relaxation / lam))
     info = {**info, "dt": float(dt), "jacobi_lambda_max": lam}
-    return to_device(host, jnp.dtype(scene.dtype)), params, info
+    return host, params, info
 
 
 def _cast_params(params, dtype):

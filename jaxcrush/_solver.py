@@ -1,22 +1,30 @@
 """Projected Jacobi for the frictional contact problem of one Moreau-Jean step (device side).
 
 Unknowns: the impulses P at every contact point. With u = u_free + W P (W = H^T M^-1 H, the
-Delassus operator) the conditions are Moreau's: a point is active when its gap, predicted to
-the end of the step from the free motion, closes (``g + theta dt u_free_n <= 0``); an active
-point obeys Signorini's condition on the end-of-step velocity (inelastic impacts) and
-Coulomb's law in De Saxce's form, an inactive one carries nothing:
+Delassus operator), Signorini's condition and Coulomb's law in De Saxce's form hold on
+``u~_n = u_n + b``:
 
-    u_n >= 0,  P_n >= 0,  P_n u_n = 0,  P in K_mu,
-    -(u_n + mu |u_t|, u_t) in the normal cone of K_mu at P.
+    u~_n >= 0,  P_n >= 0,  P_n u~_n = 0,  P in K_mu,
+    -(u~_n + mu |u_t|, u_t) in the normal cone of K_mu at P,
 
-(A position-level condition on the end-of-step gap would make impacts elastic for
-theta = 1/2; at the velocity level they are inelastic for every theta.)
+with two choices of the law (``Scene.contact_law``):
 
-Jacobi: every point at once, ``P <- proj_K(P - rho u~)`` with ``rho = omega / W_nn`` (W_nn
+* ``"gap"`` (default): ``b = (max(g, 0) + beta min(g, 0)) / (theta dt)``, g the gap where
+  the problem is posed: an open point may close exactly by the end of the step, and an
+  overlap left by the previous step is removed at the rate ``beta`` per step
+  (``Scene.contact_correction``; beta = 1 removes it at once, which makes the forces of an
+  unconverged solve jump from step to step). No drift. Impacts are inelastic for theta = 1;
+  for theta < 1 they rebound with restitution (1 - theta) / theta.
+* ``"velocity"``: Moreau's velocity-level law: ``b = 0`` on the points whose gap, predicted
+  from the free motion, closes (``g + theta dt u_free_n <= 0``), the others carry nothing.
+  Inelastic for every theta, but overlaps left by an unconverged solve are never corrected.
+
+Jacobi (``Solver.method = "jacobi"``): every point at once, ``P <- proj_K(P - rho u~)`` with ``rho = omega / W_nn`` (W_nn
 the point's effective inverse mass along its normal, omega = relaxation / lambda_max(D^-1 W)),
-then the velocities from the new impulses. The loop has a fixed length (``max_iter``) and
-freezes once the relative impulse change falls below ``tol``, so it vmaps and differentiates;
-the iteration count and the last residual are returned.
+then the velocities from the new impulses. The loop has a fixed length (``max_iter``); with
+``tol > 0`` it freezes once the relative impulse change falls below ``tol`` (it still vmaps
+and differentiates), with ``tol = 0`` it computes no stopping test at all. The iteration
+count and the last relative impulse change are returned.
 """
 
 from __future__ import annotations
@@ -24,13 +32,14 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from . import _vec as vec
 from ._contacts import impulses_to_cells, relative_velocities
 
 __all__ = ["project_cone", "solve_contacts"]
 
 
 def _safe_norm(x):
-    s = jnp.sum(x * x, axis=-1)
+    s = x[..., 0] ** 2 + x[..., 1] ** 2  # x: [..., 2] tangential components
     pos = s > 0
     return jnp.where(pos, jnp.sqrt(jnp.where(pos, s, 1.0)), 0.0)
 
@@ -48,8 +57,8 @@ def project_cone(x, mu):
     return jnp.where(polar[..., None], 0.0, out)
 
 
-def _local_update(impulse, u, active, rho, mu, frictional):
-    un = u[..., 0]
+def _local_update(impulse, u, bias, active, rho, mu, frictional):
+    un = u[..., 0] + bias
     if frictional:
         ut = u[..., 1:]
         target = jnp.concatenate([(un + mu * _safe_norm(ut))[..., None], ut], axis=-1)
@@ -72,35 +81,86 @@ def solve_contacts(model, contacts, params, scene, v_free, w_free, inv_inertia, 
     """
     inv_mass = (1.0 / model.mass)[:, None]
     theta_dt = scene.theta * dt
-    uf_free, uw_free = relative_velocities(model, contacts, v_free, w_free)
-    face_active = contacts.face_mask & (contacts.face_gap + theta_dt * uf_free[..., 0] <= 0)
-    wall_active = contacts.wall_mask & (contacts.wall_gap + theta_dt * uw_free[:, 0] <= 0)
+    v6_free = jnp.concatenate([v_free, w_free], axis=1)
+    if scene.contact_law == "gap":
+        face_active, wall_active = contacts.face_mask, contacts.wall_mask
+        beta = scene.contact_correction
+
+        def bias(g):
+            return (jnp.maximum(g, 0.0) + beta * jnp.minimum(g, 0.0)) / theta_dt
+
+        face_bias, wall_bias = bias(contacts.face_gap), bias(contacts.wall_gap)
+    else:
+        uf_free, uw_free = relative_velocities(model, contacts, v6_free)
+        face_active = contacts.face_mask & (contacts.face_gap + theta_dt * uf_free[..., 0] <= 0)
+        wall_active = contacts.wall_mask & (contacts.wall_gap + theta_dt * uw_free[:, 0] <= 0)
+        face_bias, wall_bias = 0.0, 0.0
     face0 = jnp.where(face_active[..., None], face0, 0.0)
     wall0 = jnp.where(wall_active[..., None], wall0, 0.0)
     tol = scene.solver.tol
     tiny = jnp.finfo(v_free.dtype).tiny
 
     def velocities(pf, pw):
-        lin, ang = impulses_to_cells(model, contacts, pf, pw)
-        return v_free + lin * inv_mass, w_free + jnp.einsum("nij,nj->ni", inv_inertia, ang)
+        imp = impulses_to_cells(model, contacts, pf, pw)
+        dw = vec.matvec(inv_inertia, imp[:, 3:])
+        return v6_free + jnp.concatenate([imp[:, :3] * inv_mass, dw], axis=1)
 
-    def body(_, carry):
-        pf, pw, done, iters, res = carry
-        v, w = velocities(pf, pw)
-        uf, uw = relative_velocities(model, contacts, v, w)
-        nf = _local_update(pf, uf, face_active, contacts.face_rho, params.mu_cells, scene.cell_friction)
-        nw = _local_update(pw, uw, wall_active, contacts.wall_rho, params.mu_walls, scene.wall_friction)
+    def project_step(pf, pw):
+        uf, uw = relative_velocities(model, contacts, velocities(pf, pw))
+        nf = _local_update(pf, uf, face_bias, face_active, contacts.face_rho, params.mu_cells, scene.cell_friction)
+        nw = _local_update(pw, uw, wall_bias, wall_active, contacts.wall_rho, params.mu_walls, scene.wall_friction)
+        return nf, nw
+
+    if scene.solver.method == "jacobi":
+        def advance(state):
+            pf, pw = state["p"]
+            return {"p": project_step(pf, pw), "prev": (pf, pw)}
+
+        state = {"p": (face0, wall0), "prev": (face0, wall0)}
+    else:
+        # Nesterov-accelerated projected gradient with gradient restart (O'Donoghue and
+        # Candes): the step from the extrapolated point y, momentum dropped wherever the step
+        # turns against the last move. The restart test is per point: a global one needs a
+        # reduction per iteration, which on XLA:CPU costs as much as the iteration itself.
+        def advance(state):
+            pf, pw = state["p"]
+            yf, yw = state["y"]
+            t = state["t"]
+            nf, nw = project_step(yf, yw)
+            t_next = 0.5 * (1.0 + jnp.sqrt(1.0 + 4.0 * t * t))
+            beta = (t - 1.0) / t_next
+
+            def extrapolate(n, p, y):
+                turn = jnp.sum((y - n) * (n - p), axis=-1, keepdims=True) > 0
+                return n + jnp.where(turn, 0.0, beta) * (n - p)
+
+            y = (extrapolate(nf, pf, yf), extrapolate(nw, pw, yw))
+            return {"p": (nf, nw), "prev": (pf, pw), "y": y, "t": t_next}
+
+        state = {"p": (face0, wall0), "prev": (face0, wall0), "y": (face0, wall0),
+                 "t": jnp.ones((), v_free.dtype)}
+
+    def residual(state):
+        (nf, nw), (pf, pw) = state["p"], state["prev"]
         change = jnp.sum((nf - pf) ** 2) + jnp.sum((nw - pw) ** 2)
         size = jnp.sum(nf**2) + jnp.sum(nw**2)
-        new_res = jnp.sqrt(change / (size + tiny))
-        pf = jnp.where(done, pf, nf)
-        pw = jnp.where(done, pw, nw)
-        res = jnp.where(done, res, new_res)
-        iters = iters + jnp.where(done, 0, 1)
-        done = done | (new_res <= tol)
-        return pf, pw, done, iters, res
+        return jnp.sqrt(change / (size + tiny))
 
-    init = (face0, wall0, jnp.zeros((), bool), jnp.zeros((), jnp.int32), jnp.zeros((), v_free.dtype))
-    pf, pw, _, iters, res = jax.lax.fori_loop(0, scene.solver.max_iter, body, init)
-    v, w = velocities(pf, pw)
-    return pf, pw, v, w, iters, res
+    if tol > 0:
+        # Freeze once converged: the loop keeps its fixed length (vmap, reverse mode).
+        def body(_, carry):
+            state, done, iters = carry
+            new = advance(state)
+            state = jax.tree_util.tree_map(lambda a, b: jnp.where(done, b, a), new, state)
+            return state, done | (residual(new) <= tol), iters + jnp.where(done, 0, 1)
+
+        carry = (state, jnp.zeros((), bool), jnp.zeros((), jnp.int32))
+        state, _, iters = jax.lax.fori_loop(0, scene.solver.max_iter, body, carry)
+    else:
+        # A fixed number of iterations: no per-iteration reductions for a stopping test.
+        state = jax.lax.fori_loop(0, scene.solver.max_iter, lambda _, st: advance(st), state)
+        iters = jnp.asarray(scene.solver.max_iter, jnp.int32)
+    res = residual(state)
+    pf, pw = state["p"]
+    v6 = velocities(pf, pw)
+    return pf, pw, v6[:, :3], v6[:, 3:], iters, res

@@ -30,7 +30,7 @@ class State:
             3 = n, t, s with cell friction): the warm start.
         wall_impulse: ``[w, m]`` likewise at the wall points.
         step: int32 number of steps taken.
-        work: external work done by the walls on the grain.
+        work: external work done on the grain (by the walls, and gravity if any).
         dissipated: energy dissipated by bond damping, contacts and bond breakage.
         bad_step: int32 first step at which a non-finite value appeared (-1: none);
         ``bad_quantity``: int32 code of that quantity (``BAD_NAMES``).

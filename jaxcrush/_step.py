@@ -19,6 +19,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from . import _rotation as rot
+from . import _vec as vec
 from ._pytree import pytree_dataclass
 from ._bonds import bond_geometry, bond_update
 from ._contacts import contact_geometry, relative_velocities
@@ -43,7 +44,7 @@ class StepInfo:
 def world_tensor(rotation, tensor):
     """``[n, 3, 3]`` ``R T R^T``: a reference-frame tensor in the rotated configuration."""
     r = rot.matrix(rotation)
-    return r @ tensor @ jnp.swapaxes(r, -1, -2)
+    return vec.matmul(vec.matmul(r, tensor), vec.transpose(r))
 
 
 def _drift(state_u, state_q, v, w, h):
@@ -66,9 +67,11 @@ def step(scene, model, params, state: State):
     )
     inertia = world_tensor(rot_m, model.inertia)
     inv_inertia = world_tensor(rot_m, model.inv_inertia)
-    gyro = jnp.cross(w, jnp.einsum("nij,nj->ni", inertia, w))
+    gyro = vec.cross(w, vec.matvec(inertia, w))
     v_free = v + dt * force / model.mass[:, None]
-    w_free = w + dt * jnp.einsum("nij,nj->ni", inv_inertia, torque - gyro)
+    if scene.gravity is not None:
+        v_free = v_free + dt * jnp.asarray(scene.gravity, v.dtype)
+    w_free = w + dt * vec.matvec(inv_inertia, torque - gyro)
 
     contacts = contact_geometry(model, params, scene, disp_m, rot_m, geometry[0], time_m, inv_inertia)
     if scene.solver.warm_start:
@@ -86,11 +89,14 @@ def step(scene, model, params, state: State):
     # the walls' work plus minus the contact dissipation. (Measuring it from the free
     # velocities instead would count the bond kick that a static contact cancels every
     # step, dt^2 F M^-1 F / 2, as dissipation.)
-    uf0, uw0 = relative_velocities(model, contacts, v, w)
-    uf1, uw1 = relative_velocities(model, contacts, v_new, w_new)
+    uf0, uw0 = relative_velocities(model, contacts, jnp.concatenate([v, w], axis=1))
+    uf1, uw1 = relative_velocities(model, contacts, jnp.concatenate([v_new, w_new], axis=1))
     contact_loss = -0.5 * (jnp.sum(pf * (uf0 + uf1)) + jnp.sum(pw * (uw0 + uw1)))
-    wall_work = jnp.sum(pw[:, 0] * contacts.wall_speed)
-    jw = jnp.einsum("wm,wmd->wd", pw, contacts.wall_frame)
+    work = jnp.sum(pw[:, 0] * contacts.wall_speed)
+    if scene.gravity is not None:
+        g = jnp.asarray(scene.gravity, v.dtype)
+        work = work + 0.5 * dt * jnp.sum(model.mass * vec.dot(v + v_new, g))
+    jw = vec.combine(pw, contacts.wall_frame)
     wall_impulse = jnp.zeros((n_walls, 3), jw.dtype).at[model.wall_index].add(jw)
     end_gap = jnp.concatenate([
         jnp.where(model.face_mask, contacts.face_gap + theta * dt * uf1[..., 0], jnp.inf).ravel(),
@@ -117,7 +123,7 @@ def step(scene, model, params, state: State):
         face_impulse=pf,
         wall_impulse=pw,
         step=state.step + 1,
-        work=state.work + wall_work,
+        work=state.work + work,
         dissipated=state.dissipated + dt * damping_power + contact_loss + released,
         bad_step=jnp.where(new_bad, state.step, state.bad_step),
         bad_quantity=jnp.where(new_bad, first_bad, state.bad_quantity),

@@ -10,7 +10,10 @@ Both are computed once, in the reference configuration with every bond intact.
   the damping term binds (DESIGN.md section 3). Contacts only remove degrees of freedom, so
   they do not lower the limit.
 * Projected Jacobi converges on the frictionless problem for steps below
-  ``2 / lambda_max(D^-1 W)`` (W the Delassus operator H^T M^-1 H, D its diagonal).
+  ``2 / lambda_max(D^-1 W)`` (W the Delassus operator H^T M^-1 H). D is its diagonal times
+  each row's multiplicity (the points of the same face, or of the same cell on the same wall,
+  whose rows are nearly parallel): with 4 points per face and the wall candidates this cuts
+  lambda_max from ~55 to ~4 at N = 500, a ~4x larger step for the typical point.
 """
 
 from __future__ import annotations
@@ -68,7 +71,10 @@ def _bond_rows(model, tangential: bool, frame_terms: bool):
 
 def _largest_eigenvalue(operator, n: int) -> float:
     op = LinearOperator((n, n), matvec=operator, dtype=float)
-    return float(eigsh(op, k=1, which="LA", tol=1e-4, return_eigenvectors=False, maxiter=5000)[0])
+    # A fixed start vector: ARPACK's default is random, which would make dt (and so every
+    # result) differ in the last digits from run to run.
+    start = np.random.default_rng(0).uniform(0.5, 1.5, n)
+    return float(eigsh(op, k=1, which="LA", tol=1e-4, v0=start, return_eigenvectors=False, maxiter=5000)[0])
 
 
 def stability_limit(model, params, tangential: bool, frame_terms: bool) -> dict:
@@ -94,7 +100,8 @@ def stability_limit(model, params, tangential: bool, frame_terms: bool) -> dict:
 
 
 def _contact_rows(model, face_friction: bool, wall_friction: bool):
-    """Sparse ``H^T [rows, 6 n]``: contact-point relative velocities from (v, omega)."""
+    """Sparse ``H^T [rows, 6 n]`` (contact-point relative velocities from (v, omega)) and
+    each row's multiplicity ``[rows]``."""
     n_cells = model.mass.shape[0]
     p, q = model.bond_cells[:, 0], model.bond_cells[:, 1]
     rows, cols, vals = [], [], []
@@ -110,6 +117,7 @@ def _contact_rows(model, face_friction: bool, wall_friction: bool):
                 cols += [6 * cell + j, 6 * cell + 3 + j]
                 vals += [sign * d[:, j], sign * ang[:, j]]
         r += len(face)
+    mult = [np.tile(model.face_mask.sum(axis=1)[face], r // max(len(face), 1))]
     wall = np.flatnonzero(model.wall_mask)
     normals = model.wall_normal[model.wall_index[wall]]
     e1, e2 = geo.plane_basis(normals)
@@ -122,14 +130,18 @@ def _contact_rows(model, face_friction: bool, wall_friction: bool):
             cols += [6 * cell + j, 6 * cell + 3 + j]
             vals += [d[:, j], ang[:, j]]
         r += len(wall)
-    return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                         shape=(r, 6 * n_cells))
+        mult.append(model.wall_multiplicity[wall])
+    mat = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                        shape=(r, 6 * n_cells))
+    return mat, np.concatenate(mult).astype(float)
 
 
 def jacobi_lambda_max(model, face_friction: bool, wall_friction: bool) -> float:
-    """``lambda_max(D^-1 W)`` for all contact rows of ``model`` in the reference configuration."""
-    h = _contact_rows(model, face_friction, wall_friction) @ _mass_factor(model).T
-    diag = np.asarray(h.multiply(h).sum(axis=1)).ravel()
+    """``lambda_max(D^-1 W)`` for all contact rows of ``model`` in the reference configuration
+    (D: the diagonal of W times the rows' multiplicities)."""
+    rows, mult = _contact_rows(model, face_friction, wall_friction)
+    h = rows @ _mass_factor(model).T
+    diag = np.asarray(h.multiply(h).sum(axis=1)).ravel() * mult
     scale = 1.0 / np.sqrt(diag)
     hs = sp.diags(scale) @ h
     return _largest_eigenvalue(lambda x: hs @ (hs.T @ x), hs.shape[0])

@@ -1,6 +1,7 @@
 import xml.etree.ElementTree as ET
 
 import numpy as np
+import pytest
 
 import jaxcrush as jc
 from jaxcrush._cli import main
@@ -55,10 +56,14 @@ def test_faces_vtu(tmp_path):
     assert sorted(arrays["face_id"].astype(int)) == sorted(sel.tolist())
 
 
-def test_cli_run_writes_the_grain(tmp_path, capsys):
-    assert main(["run", "--cells", "40", "--out", str(tmp_path)]) == 0
-    assert (tmp_path / "grain.vtu").exists()
-    assert "n_faces" in capsys.readouterr().out
+def test_cli_run_writes_curve_figure_and_meshes(tmp_path, capsys):
+    assert main(["run", "--cells", "40", "--max-displacement", "1e-3", "--quiet", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "Fmax = " in out
+    curve = np.loadtxt(tmp_path / "curve.csv", delimiter=",", skiprows=1)
+    assert curve.shape[1] == 1 + 2 + 2 + 3 and curve[-1, 0] == pytest.approx(1e-3, rel=0.05)
+    for name in ("force_displacement.png", "cells.vtu", "crack.vtu"):
+        assert (tmp_path / name).stat().st_size > 0
 
 
 def test_cli_bad_input_is_a_clear_error(tmp_path, capsys):

@@ -1,0 +1,92 @@
+"""The contact solver against hand-computed mechanics: a block on an inclined plane (stick and
+slip with Coulomb friction), a stack under gravity, and the convergence of the residual."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxcrush as jc
+from jaxcrush._simulate import prepare
+from jaxcrush._state import initial_state
+from jaxcrush._step import step
+
+SOLVER = jc.Solver(max_iter=300, tol=1e-12, method="apgd")
+
+
+def run_steps(scene, model, params, state, n):
+    def body(s, _):
+        s, info = step(scene, model, params, s)
+        return s, info
+
+    return jax.jit(lambda s: jax.lax.scan(body, s, None, length=n))(state)
+
+
+@pytest.mark.parametrize("angle_deg, slips", [(10.0, False), (30.0, True)])
+def test_block_on_an_inclined_plane(angle_deg, slips):
+    # Two bonded box cells on a floor (normal +y); gravity tilted by the slope angle.
+    dom = jc.Box([0, 0, 0], [0.4, 0.1, 0.2])
+    tess = jc.tessellate(np.array([[0.1, 0.05, 0.1], [0.3, 0.05, 0.1]]), dom)
+    mu, g = 0.3, 1.0
+    th = np.radians(angle_deg)
+    floor = jc.Wall("floor", (0.0, 1.0, 0.0))
+    scene = jc.Scene(walls=(floor,), wall_window=0.01, solver=SOLVER,
+                     gravity=(g * np.sin(th), -g * np.cos(th), 0.0))
+    params = jc.Params(mu_walls=mu, sigma_n=1e3, sigma_t=1e3)
+    model, params, _ = prepare(tess, scene, params)
+    assert model.wall_cell.shape[0] == 8  # 4 bottom corners of each cell
+    state = initial_state(model, scene)
+    n = int(round(1.0 / float(model.dt)))
+    state, info = run_steps(scene, model, params, state, n)
+    t = n * float(model.dt)
+    v = np.asarray(state.velocity)
+    if slips:
+        expect = g * (np.sin(th) - mu * np.cos(th))
+        np.testing.assert_allclose(v[:, 0] / t, expect, rtol=5e-3)
+        # Sliding friction is mu times the normal force.
+        imp = np.asarray(info.wall_impulse).sum(axis=0)[0]
+        assert -imp[0] / imp[1] == pytest.approx(mu, rel=1e-3)
+    else:
+        assert np.abs(v).max() < 1e-8
+    assert np.abs(v[:, 1]).max() < 1e-8  # it stays on the plane
+    assert float(np.max(np.asarray(info.penetration))) < 1e-10
+
+
+def test_stack_under_gravity_carries_the_weight_above():
+    # Three frictionless box cells stacked on a floor, with negligible bonds: each face carries
+    # the weight of the cells above it, the floor the whole weight.
+    dom = jc.Box([0, 0, 0], [0.1, 0.3, 0.1])
+    tess = jc.tessellate(np.array([[0.05, 0.05, 0.05], [0.05, 0.15, 0.05], [0.05, 0.25, 0.05]]), dom)
+    floor = jc.Wall("floor", (0.0, 1.0, 0.0))
+    scene = jc.Scene(walls=(floor,), wall_window=0.01, wall_friction=False, solver=SOLVER,
+                     bond_tangential=False, gravity=(0.0, -1.0, 0.0))
+    params = jc.Params(k_n=1e-9, k_t=0.0, mu_walls=0.0, sigma_n=1e3)
+    model, params, _ = prepare(tess, scene, params, dt=1e-3)
+    state = initial_state(model, scene)
+    state, info = run_steps(scene, model, params, state, 50)
+    dt = float(model.dt)
+    weight = 1.0 / 3.0  # the grain's mass is 1
+    np.testing.assert_allclose(np.asarray(info.wall_impulse)[-1, 0], [0.0, 3 * weight * dt, 0.0], atol=1e-15)
+    face = np.asarray(state.face_impulse)[..., 0].sum(axis=1)  # per face, summed over its points
+    order = np.argsort(tess.face_centroid[:, 1])
+    np.testing.assert_allclose(face[order], [2 * weight * dt, weight * dt], rtol=1e-9)
+    np.testing.assert_allclose(np.asarray(state.velocity), 0.0, atol=1e-12)
+
+
+def test_residual_converges():
+    # The grain falling onto the bottom wall at 1e-4: the relative impulse change falls
+    # about as 1/K (DESIGN.md section 3: a poor stopping test) and the overlap at the end of
+    # the step with it.
+    tess = jc.tessellate_cylinder(120, seed=3)
+    base = jc.Scene.diametral("B")
+    residuals, overlaps = [], []
+    for k in (10, 100, 1000):
+        scene = base.replace(solver=jc.Solver(max_iter=k, tol=0.0, method="apgd"))
+        model, params, _ = prepare(tess, scene)
+        state = initial_state(model, scene)
+        state = state.replace(velocity=state.velocity.at[:, 1].set(-1e-4))
+        _, info = jax.jit(lambda s: step(scene, model, params, s))(state)
+        residuals.append(float(info.residual))
+        overlaps.append(float(info.penetration))
+    assert residuals[0] > 5 * residuals[1] > 25 * residuals[2]
+    assert overlaps[2] < 0.5 * overlaps[0]

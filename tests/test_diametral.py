@@ -1,0 +1,134 @@
+"""The diametral test end to end: the quasi-static phase, bookkeeping, the failure pattern,
+ensembles by vmap and forward-mode derivatives."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+import jaxcrush as jc
+from jaxcrush._model import stack_models, to_device
+from jaxcrush._records import run_records
+from jaxcrush._simulate import prepare, prepare_host
+from jaxcrush._state import initial_state
+from jaxcrush._step import step
+
+
+@pytest.fixture(scope="module")
+def small():
+    return jc.tessellate_cylinder(200, seed=2)
+
+
+def test_quasi_static_phase_top_and_bottom_forces_agree(small):
+    res = jc.simulate(small, jc.Scene.diametral("A"), max_displacement=1.5e-3, progress=False)
+    broken = res.broken_count.sum(axis=1)
+    first = int(np.argmax(broken > 0)) if broken.any() else len(broken)
+    assert first > 10, "bonds broke right away"
+    top, bottom = res.wall_normal_force[:first, 0], res.wall_normal_force[:first, 1]
+    late = slice(first // 2, first)  # past the start-up transient
+    np.testing.assert_allclose(bottom[late], top[late], rtol=0.01)
+    # Linear before the first break: force proportional to displacement.
+    slope = np.polyfit(res.top_displacement[late], top[late], 1)
+    fit = np.polyval(slope, res.top_displacement[late])
+    assert np.max(np.abs(fit - top[late])) < 0.02 * top[late].max()
+    assert res.max_penetration.max() < 1e-4 * 1.0  # well below the wall travel
+
+
+def test_momentum_and_energy_bookkeeping(small):
+    # Energy-consistent bonds: work = kinetic + elastic + dissipated, to the integrator's
+    # error. Linear momentum = the walls' total impulse, for either bond model.
+    for mode in ("energy", "points"):
+        scene = jc.Scene.diametral("A", bond_forces=mode)
+        model, params, _ = prepare(small, scene)
+        state = initial_state(model, scene)
+
+        def body(s, _):
+            s, info = step(scene, model, params, s)
+            return s, info.wall_impulse.sum(axis=0)
+
+        state, impulses = jax.jit(lambda s: jax.lax.scan(body, s, None, length=1500))(state)
+        momentum = np.asarray(jnp.sum(model.mass[:, None] * state.velocity, axis=0))
+        np.testing.assert_allclose(momentum, np.asarray(impulses).sum(axis=0), rtol=1e-9, atol=1e-18)
+        if mode == "energy":
+            rec = run_records(scene, model, params, state, 1, 1)[1]
+            w, ke, el, dis = (float(rec[k][0]) for k in ("work", "kinetic_energy", "elastic_energy",
+                                                        "dissipated_energy"))
+            assert w > 0
+            assert abs(w - ke - el - dis) < 1e-3 * w
+
+
+def crack_statistics(tess, res):
+    """Broken bonds at the peak: how many lie within 0.1 d of x = 0, and how many right under
+    the walls (|y| > 0.4); and the fragment masses at 2.5 delta_crit."""
+    peak = int(np.argmax(res.wall_normal_force[:, 0]))
+    step_at = (peak + 1) * res.record_every
+    broken = (res.bond_break_step >= 0) & (res.bond_break_step < step_at)
+    x = tess.face_centroid[broken]
+    near = np.mean(np.abs(x[:, 0]) < 0.1)
+    under = np.mean(np.abs(x[:, 1]) > 0.4)
+    late = int(np.searchsorted(res.top_displacement, 2.5 * res.delta_crit)) * res.record_every
+    intact = ~((res.bond_break_step >= 0) & (res.bond_break_step < late))
+    p, q = tess.face_cells[intact].T
+    graph = coo_matrix((np.ones(len(p)), (p, q)), shape=(tess.n_cells,) * 2)
+    _, label = connected_components(graph, directed=False)
+    mass = np.bincount(label, weights=tess.volume) / tess.volume.sum()
+    return broken.sum(), near, under, np.sort(mass)[::-1]
+
+
+@pytest.mark.slow
+def test_diametral_failure_pattern_n1000():
+    tess = jc.tessellate_cylinder(1000, seed=0)
+    res = jc.simulate(tess, jc.Scene.diametral("A"), max_displacement=3e-3, stop_after_peak=None,
+                      progress=False)
+    force = res.wall_normal_force[:, 0]
+    peak = int(np.argmax(force))
+    # Quasi-brittle: a linear rise, a peak, then a decay, no breaks at small displacement.
+    assert 0.3 * len(force) > peak > 5
+    assert res.broken_count[: peak // 3].sum() == 0
+    after = res.top_displacement > 1.5 * res.delta_crit
+    assert force[after].max() < 0.9 * res.fmax
+    n_broken, near, under, mass = crack_statistics(tess, res)
+    assert n_broken > 10
+    assert near > 0.7, f"only {near:.0%} of the bonds broken at the peak lie near x = 0"
+    assert under < 0.5, f"{under:.0%} of the bonds broken at the peak lie under the walls"
+    # Split: two main fragments by 2.5 delta_crit.
+    assert mass[1] > 0.3 and mass[0] < 0.7, mass[:3]
+
+
+def test_vmap_over_padded_tessellations_equals_single_runs():
+    scene = jc.Scene.diametral("A")
+    tessellations = [jc.tessellate_cylinder(60, seed=1), jc.tessellate_cylinder(80, seed=2)]
+    hosts, singles = [], []
+    for tess in tessellations:
+        host, params, _ = prepare_host(tess, scene)
+        hosts.append(host)
+        model = to_device(host, jnp.float64)
+        singles.append(run_records(scene, model, params, initial_state(model, scene), 3, 40)[1])
+    batch = to_device(stack_models(hosts), jnp.float64)
+    states = jax.vmap(lambda m: initial_state(m, scene))(batch)
+    _, records = jax.vmap(lambda m, s: run_records(scene, m, params, s, 3, 40))(batch, states)
+    # XLA fuses (and contracts multiply-adds) differently in the batched program, and the
+    # redundant contact network amplifies last-bit differences over the steps: 1e-10 after
+    # 120 steps. The relative impulse change compares non-unique impulses: looser still.
+    # Overlaps are differences of O(1) positions: absolute round-off ~1e-17.
+    for i, single in enumerate(singles):
+        for key, value in single.items():
+            rtol = 1e-6 if key == "solver_residual" else 1e-10
+            atol = 1e-15 if key == "max_penetration" else 1e-18
+            np.testing.assert_allclose(records[key][i], value, rtol=rtol, atol=atol, err_msg=key)
+
+
+def test_forward_derivative_of_fmax_is_finite(small):
+    scene = jc.Scene.diametral("A")
+    model, params, _ = prepare(small, scene)
+    state = initial_state(model, scene)
+
+    def fmax(k):
+        p = params.replace(k_n=k, k_t=k)
+        return jnp.max(run_records(scene, model, p, state, 10, 20)[1]["wall_normal_force"][:, 0])
+
+    value, slope = jax.jvp(fmax, (jnp.asarray(1.0),), (jnp.asarray(1.0),))
+    assert np.isfinite(float(value)) and np.isfinite(float(slope))
+    assert float(slope) != 0.0
