@@ -15,7 +15,7 @@ from ._scene import Scene
 from ._simulate import simulate
 from ._tessellation import tessellate_cylinder
 
-DEFAULT_CELLS = 500
+DEFAULT_CELLS = 300
 
 
 def _cmd_run(args) -> int:

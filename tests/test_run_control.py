@@ -1,0 +1,81 @@
+"""Run control: dt refused above the stability limit, divergence stops a run cleanly, the
+stop criteria, float32."""
+
+import numpy as np
+import pytest
+
+import jaxcrush as jc
+
+
+@pytest.fixture(scope="module")
+def tess():
+    return jc.tessellate_cylinder(60, seed=7)
+
+
+def test_dt_above_the_limit_is_refused_with_the_limit_named(tess):
+    res = jc.simulate(tess, jc.Scene.diametral("A"), max_displacement=1e-4, progress=False)
+    with pytest.raises(ValueError, match=r"dt=.* is above the explicit stability limit .* \(by a factor 2\)"):
+        jc.simulate(tess, jc.Scene.diametral("A"), dt=2.0 * res.dt_limit, progress=False)
+
+
+def test_divergence_stops_the_run_and_keeps_the_records(tess):
+    # Unbreakable bonds at 3x the stability limit: the explicit bond update blows up.
+    limit = jc.simulate(tess, jc.Scene.diametral("A"), max_displacement=1e-4, progress=False).dt_limit
+    res = jc.simulate(tess, jc.Scene.diametral("A"), jc.Params(sigma_n=1e6, sigma_t=1e6), dt=3 * limit,
+                      force_dt=True, max_displacement=1e-2, stop_after_peak=None, records_per_chunk=4,
+                      progress=False)
+    assert res.status.startswith("diverged: ") and " not finite at step " in res.status
+    assert len(res.time) >= 1  # what was recorded until then comes back
+    step = int(res.status.rsplit(" ", 1)[1])
+    assert 0 <= step < res.steps
+
+
+def test_stops_at_the_displacement_or_after_the_peak(tess):
+    res = jc.simulate(tess, jc.Scene.diametral("A"), max_displacement=4e-4, stop_after_peak=None,
+                      progress=False)
+    assert res.status == "max displacement"
+    assert res.top_displacement[-1] == pytest.approx(4e-4, rel=0.05)
+    res = jc.simulate(tess, jc.Scene.diametral("A"), max_displacement=2e-2, stop_after_peak=0.5,
+                      progress=False)
+    assert res.status == "force drop"
+    assert res.wall_normal_force[-1, 0] < 0.5 * res.fmax
+    assert res.top_displacement[-1] > res.delta_crit
+
+
+def test_float32_follows_float64(tess):
+    kw = dict(max_displacement=1.2e-3, stop_after_peak=None, progress=False)
+    r64 = jc.simulate(tess, jc.Scene.diametral("A"), **kw)
+    r32 = jc.simulate(tess, jc.Scene.diametral("A", dtype="float32"), **kw)
+    assert r32.wall_normal_force.dtype == np.float32
+    first = int(np.argmax(r64.broken_count.sum(axis=1) > 0))
+    # Before the first break the two agree to the precision of the (unconverged) contact
+    # solve, which rounding perturbs: ~0.3 % per record.
+    np.testing.assert_allclose(r32.wall_normal_force[:first, 0], r64.wall_normal_force[:first, 0],
+                               rtol=1e-2, atol=1e-3 * r64.fmax)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(max_displacement=-1.0), "max_displacement"),
+    (dict(stop_after_peak=1.5), "stop_after_peak"),
+    (dict(record_interval=0.0), "record_interval"),
+    (dict(dt=float("nan")), "dt must be"),
+    (dict(params=jc.Params(sigma_n=-1.0)), "sigma_n"),
+    (dict(params=jc.Params(k_t=0.0)), "k_t = 0 but the scene has tangential"),
+    (dict(params=jc.Params(mu_cells=0.3)), "mu_cells"),
+])
+def test_bad_run_arguments_are_refused_before_any_work(tess, kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        jc.simulate(tess, jc.Scene.diametral("A"), progress=False, **kwargs)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(case="C"), "case"),
+    (dict(theta=0.2), "theta"),
+    (dict(points_per_face=2), "points_per_face"),
+    (dict(dtype="float16"), "dtype"),
+    (dict(contact_correction=0.0), "contact_correction"),
+    (dict(bond_forces="springs"), "bond_forces"),
+])
+def test_bad_scenes_are_refused(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        jc.Scene.diametral(**kwargs)
