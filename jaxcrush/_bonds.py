@@ -24,7 +24,7 @@ from . import _vec as vec
 from ._reduce import scatter_add
 from ._state import SHEAR_S, SHEAR_T, TENSION
 
-__all__ = ["bond_geometry", "bond_stretch", "bond_update", "elastic_energy", "stretch_at"]
+__all__ = ["bond_geometry", "bond_stretch", "bond_update", "dashpot_eta", "elastic_energy", "stretch_at"]
 
 
 def bond_geometry(model, displacement, rotation):
@@ -65,6 +65,12 @@ def _stiffness(model, params, n_comp):
     return k_star, k_star * (model.bond_area / model.bond_length)[:, None]
 
 
+def dashpot_eta(model, params, n_comp):
+    """``[b, n_comp]`` dashpot coefficients ``eta = 2 xi sqrt(k m_red)``."""
+    _, k = _stiffness(model, params, n_comp)
+    return 2.0 * params.damping * jnp.sqrt(k * model.bond_mred[:, None])
+
+
 def elastic_energy(model, params, stretch, intact, n_comp):
     """``0.5 sum k Delta^2`` over the intact bonds."""
     _, k = _stiffness(model, params, n_comp)
@@ -90,7 +96,9 @@ def bond_update(model, params, scene, state, geometry, displacement, rotation, v
     Args:
         geometry: ``bond_geometry(...)`` of the configuration ``(displacement [n, 3],
             rotation [n, 4])`` where the forces are evaluated.
-        velocity, angular_velocity: ``[n, 3]`` velocities for the dashpots.
+        velocity, angular_velocity: ``[n, 3]`` velocities for the dashpots (with
+            ``scene.bond_damping == "implicit"`` the dashpots are left to the contact solve,
+            ``_dashpots``, and only the springs act here).
 
     With ``scene.bond_forces == "energy"`` the springs act through the exact gradient of the
     bond energy 0.5 sum k Delta^2 and the dashpots through the rates dDelta/dt (a Rayleigh
@@ -118,9 +126,10 @@ def bond_update(model, params, scene, state, geometry, displacement, rotation, v
     else:
         stretch = bond_stretch(model, frame, frame_change, delta, n_comp)
         arm = model.bond_arm + arm_change
-        rel_v = (velocity[q] + vec.cross(angular_velocity[q], arm[:, 1])
-                 - velocity[p] - vec.cross(angular_velocity[p], arm[:, 0]))
-        rate = vec.dot(rel_v[:, None], frame[:, :n_comp])
+        if scene.bond_damping == "explicit":
+            rel_v = (velocity[q] + vec.cross(angular_velocity[q], arm[:, 1])
+                     - velocity[p] - vec.cross(angular_velocity[p], arm[:, 0]))
+            rate = vec.dot(rel_v[:, None], frame[:, :n_comp])
     k_star, k = _stiffness(model, params, n_comp)
     # Stress-based test k* Delta / l0 >= sigma: no division, so k_t* = 0 never breaks.
     load = k_star * jnp.concatenate([stretch[:, :1], jnp.abs(stretch[:, 1:])], axis=1)
@@ -130,8 +139,12 @@ def bond_update(model, params, scene, state, geometry, displacement, rotation, v
     mode = jnp.where(over[:, 0], TENSION, SHEAR_T)
     if scene.bond_tangential:
         mode = jnp.where(over[:, 0] | over[:, 1], mode, SHEAR_S)
-    eta = 2.0 * params.damping * jnp.sqrt(k * model.bond_mred[:, None])
-    tension = jnp.where(intact[:, None], k * stretch + eta * rate, 0.0)
+    explicit = scene.bond_damping == "explicit"
+    if explicit:
+        eta = dashpot_eta(model, params, n_comp)
+        tension = jnp.where(intact[:, None], k * stretch + eta * rate, 0.0)
+    else:
+        tension = jnp.where(intact[:, None], k * stretch, 0.0)
     if scene.bond_forces == "energy":
         grad_u, grad_spin = jax.linear_transpose(linear, displacement, spin0)(tension)
         force, torque = -grad_u, -grad_spin
@@ -142,6 +155,6 @@ def bond_update(model, params, scene, state, geometry, displacement, rotation, v
             -jnp.concatenate([f, vec.cross(arm[:, 0], f)], axis=1),
         ]), jnp.concatenate([q, p]), n)
         force, torque = both[:, :3], both[:, 3:]
-    damping_power = jnp.sum(jnp.where(intact[:, None], eta * rate**2, 0.0))
+    damping_power = jnp.sum(jnp.where(intact[:, None], eta * rate**2, 0.0)) if explicit else 0.0
     released = 0.5 * jnp.sum(jnp.where(broken_now[:, None], k * stretch**2, 0.0))
     return force, torque, intact, broken_now, mode, damping_power, released

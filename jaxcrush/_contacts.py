@@ -32,6 +32,10 @@ class Contacts:
     ``face_mask``.
     Wall points ``[w]``: ``wall_frame [w, m, 3]``, ``wall_ang [w, m, 3]``, ``wall_gap``,
     ``wall_speed`` (of the wall along its normal), ``wall_rho``, ``wall_mask``.
+    ``dashpots``: the implicit bond dashpots' rows of the same solve (``_dashpots``), or None.
+
+    Impulses come as a tuple ``(face [b, k, m], wall [w, m])``, with ``bond [b, c]`` third
+    when there are dashpot rows.
 
     ``rho`` is the Jacobi step over the point's effective inverse mass along n times its
     multiplicity (the points of its face, or of its cell on its wall): their rows of the
@@ -50,6 +54,7 @@ class Contacts:
     wall_speed: jnp.ndarray
     wall_rho: jnp.ndarray
     wall_mask: jnp.ndarray
+    dashpots: object = None
 
 
 def contact_geometry(model, params, scene, displacement, rotation, bond_frame, time, inv_inertia):
@@ -100,17 +105,22 @@ def contact_geometry(model, params, scene, displacement, rotation, bond_frame, t
     )
 
 
-def impulses_to_cells(model, contacts: Contacts, face_impulse, wall_impulse):
+def impulses_to_cells(model, contacts: Contacts, impulses):
     """Net ``[n, 6]`` (impulse, angular impulse) on the cells, in one scatter.
 
-    ``face_impulse [b, k, m]`` acts on q (minus on p); ``wall_impulse [w, m]`` on the cell.
+    Face and bond impulses act on q (minus on p); wall impulses on the cell.
     """
     n = model.mass.shape[0]
     p, q = model.bond_cells[:, 0], model.bond_cells[:, 1]
-    pf = face_impulse * contacts.face_mask[..., None]
+    pf = impulses[0] * contacts.face_mask[..., None]
     lin = vec.combine(vec.sum_axis(pf, axis=1), contacts.face_frame)  # [b, 3]
     ang = vec.sum_axis(vec.combine(pf[:, :, None, :], contacts.face_ang), axis=1)  # [b, 2, 3]
-    pw = wall_impulse * contacts.wall_mask[:, None]
+    if contacts.dashpots is not None:
+        rows = contacts.dashpots
+        pb = impulses[2] * rows.mask[:, None]
+        lin = lin + vec.combine(pb, rows.frame)
+        ang = ang + vec.combine(pb[:, None, :], rows.ang)
+    pw = impulses[1] * contacts.wall_mask[:, None]
     w_lin = vec.combine(pw, contacts.wall_frame)
     w_ang = vec.combine(pw, contacts.wall_ang)
     values = jnp.concatenate([
@@ -123,15 +133,21 @@ def impulses_to_cells(model, contacts: Contacts, face_impulse, wall_impulse):
 
 
 def relative_velocities(model, contacts: Contacts, velocity6):
-    """Relative velocities at the points in their frames, from ``velocity6 [n, 6]`` (v, w):
-    ``[b, k, m]`` (q minus p) and ``[w, m]`` (cell minus wall)."""
+    """Relative velocities in the rows' frames, from ``velocity6 [n, 6]`` (v, w): a tuple like
+    the impulses, ``([b, k, m]`` (q minus p), ``[w, m]`` (cell minus wall) ``(, [b, c]))``."""
     p, q = model.bond_cells[:, 0], model.bond_cells[:, 1]
     vp, vq = velocity6[p], velocity6[q]
-    lin = vec.dot(contacts.face_frame, (vq[:, :3] - vp[:, :3])[:, None, :])  # [b, m]
+    dv = (vq[:, :3] - vp[:, :3])[:, None, :]
+    lin = vec.dot(contacts.face_frame, dv)  # [b, m]
     ang = (vec.dot(contacts.face_ang[:, :, 1], vq[:, None, None, 3:])
            - vec.dot(contacts.face_ang[:, :, 0], vp[:, None, None, 3:]))  # [b, k, m]
     u_face = lin[:, None, :] + ang
     vc = velocity6[model.wall_cell]
     u_wall = vec.dot(contacts.wall_frame, vc[:, None, :3]) + vec.dot(contacts.wall_ang, vc[:, None, 3:])
     u_wall = u_wall.at[:, 0].add(-contacts.wall_speed)
-    return u_face, u_wall
+    if contacts.dashpots is None:
+        return u_face, u_wall
+    rows = contacts.dashpots
+    u_bond = (vec.dot(rows.frame, dv) + vec.dot(rows.ang[:, 1], vq[:, None, 3:])
+              - vec.dot(rows.ang[:, 0], vp[:, None, 3:]))
+    return u_face, u_wall, u_bond

@@ -18,6 +18,7 @@ _DTYPES = ("float32", "float64")
 _POINTS = (1, 3, 4, 0)
 _BOND_FORCES = ("energy", "points")
 _CONTACT_LAWS = ("gap", "velocity")
+_BOND_DAMPING = ("explicit", "implicit")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -107,6 +108,12 @@ class Scene:
             frame turns with the pair's mean rotation) and the dashpots act on the stretch
             rates: conservative and angular-momentum conserving, but the frame then resists
             the rotation of a cell about its seed. Compared in benchmarks/RESULTS.md.
+        bond_damping: ``"explicit"`` (default, the paper's scheme: the dashpots act with the
+            start-of-step velocities, and the per-bond critical damping then bounds dt about
+            7x below the undamped limit) or ``"implicit"``: the dashpot impulses
+            ``-dt eta U+`` use the end-of-step velocities and are solved with the contact
+            impulses (unconstrained rows of the same solve), so only the springs limit dt.
+            Needs ``bond_forces="points"``.
         cell_friction: Coulomb friction between cells (case B); else frictionless.
         wall_friction: Coulomb friction between cells and walls (both cases).
         points_per_face: contact points per cell-cell face: 4 (the largest-area quadrilateral
@@ -131,6 +138,7 @@ class Scene:
     case: str = "A"
     bond_tangential: bool = True
     bond_forces: str = "points"
+    bond_damping: str = "explicit"
     cell_friction: bool = False
     wall_friction: bool = True
     points_per_face: int = 4
@@ -152,6 +160,11 @@ class Scene:
             raise ValueError(f"case must be one of {_CASES}, got {self.case!r}")
         if self.bond_forces not in _BOND_FORCES:
             raise ValueError(f"bond_forces must be one of {_BOND_FORCES}, got {self.bond_forces!r}")
+        if self.bond_damping not in _BOND_DAMPING:
+            raise ValueError(f"bond_damping must be one of {_BOND_DAMPING}, got {self.bond_damping!r}")
+        if self.bond_damping == "implicit" and self.bond_forces != "points":
+            raise ValueError("bond_damping='implicit' needs bond_forces='points' (the energy form's "
+                             f"dashpots act on the frame rotation too), got bond_forces={self.bond_forces!r}")
         if self.points_per_face not in _POINTS:
             raise ValueError(f"points_per_face must be one of {_POINTS} (0 = every vertex), got {self.points_per_face!r}")
         if not (math.isfinite(self.wall_window) and self.wall_window > 0):

@@ -97,7 +97,8 @@ def prepare_host(tessellation, scene, params=None, *, dt=None, dt_safety: float 
     if not (0 < dt_safety <= 1):
         raise ValueError(f"dt_safety must lie in (0, 1], got {dt_safety!r}")
     host = build_model(tessellation, scene)
-    info = stability_limit(host, params, scene.bond_tangential, scene.bond_forces == "energy")
+    implicit = scene.bond_damping == "implicit"
+    info = stability_limit(host, params, scene.bond_tangential, scene.bond_forces == "energy", implicit)
     limit = info["dt_limit"]
     if dt is None:
         dt = dt_safety * limit
@@ -108,7 +109,8 @@ def prepare_host(tessellation, scene, params=None, *, dt=None, dt_safety: float 
             f"dt={dt:.4g} is above the explicit stability limit {limit:.4g} (by a factor "
             f"{dt / limit:.3g}); use dt <= {limit:.4g} or pass force_dt=True"
         )
-    lam = jacobi_lambda_max(host, scene.cell_friction, scene.wall_friction)
+    dashpots = dict(params=params, tangential=scene.bond_tangential, dt=dt) if implicit else None
+    lam = jacobi_lambda_max(host, scene.cell_friction, scene.wall_friction, dashpots)
     host = host.replace(dt=np.asarray(dt), jacobi_step=np.asarray(scene.solver.relaxation / lam))
     info = {**info, "dt": float(dt), "jacobi_lambda_max": lam}
     return host, params, info

@@ -68,16 +68,24 @@ def _local_update(impulse, u, bias, active, rho, mu, frictional):
     return jnp.where(active[..., None], new, 0.0)
 
 
-def solve_contacts(model, contacts, params, scene, v_free, w_free, inv_inertia, face0, wall0, dt):
+def _dashpot_update(impulse, u, rows):
+    new = impulse - rows.rho * u - rows.decay * impulse
+    return jnp.where(rows.mask[:, None], new, 0.0)
+
+
+def solve_contacts(model, contacts, params, scene, v_free, w_free, inv_inertia, start, dt):
     """Impulses and end-of-step velocities.
 
     Args:
         v_free, w_free: ``[n, 3]`` velocities without contact impulses.
         inv_inertia: ``[n, 3, 3]`` world-frame inverse inertia.
-        face0 ``[b, k, m]``, wall0 ``[w, m]``: starting impulses (the warm start).
+        start: the starting impulses (the warm start), a tuple ``(face [b, k, m], wall [w, m])``
+            with ``bond [b, c]`` third when ``contacts`` has dashpot rows (``_dashpots``:
+            unconstrained rows, updated like the others and never projected).
 
     Returns:
-        ``(face_impulse, wall_impulse, velocity, angular_velocity, iterations, residual)``.
+        ``(impulses, velocity, angular_velocity, iterations, residual)``, impulses a tuple
+        like ``start``.
     """
     inv_mass = (1.0 / model.mass)[:, None]
     theta_dt = scene.theta * dt
@@ -91,42 +99,45 @@ def solve_contacts(model, contacts, params, scene, v_free, w_free, inv_inertia, 
 
         face_bias, wall_bias = bias(contacts.face_gap), bias(contacts.wall_gap)
     else:
-        uf_free, uw_free = relative_velocities(model, contacts, v6_free)
+        uf_free, uw_free = relative_velocities(model, contacts, v6_free)[:2]
         face_active = contacts.face_mask & (contacts.face_gap + theta_dt * uf_free[..., 0] <= 0)
         wall_active = contacts.wall_mask & (contacts.wall_gap + theta_dt * uw_free[:, 0] <= 0)
         face_bias, wall_bias = 0.0, 0.0
-    face0 = jnp.where(face_active[..., None], face0, 0.0)
-    wall0 = jnp.where(wall_active[..., None], wall0, 0.0)
+    start = (jnp.where(face_active[..., None], start[0], 0.0),
+             jnp.where(wall_active[..., None], start[1], 0.0)) + tuple(start[2:])
     tol = scene.solver.tol
     tiny = jnp.finfo(v_free.dtype).tiny
 
-    def velocities(pf, pw):
-        imp = impulses_to_cells(model, contacts, pf, pw)
+    def velocities(impulses):
+        imp = impulses_to_cells(model, contacts, impulses)
         dw = vec.matvec(inv_inertia, imp[:, 3:])
         return v6_free + jnp.concatenate([imp[:, :3] * inv_mass, dw], axis=1)
 
-    def project_step(pf, pw):
-        uf, uw = relative_velocities(model, contacts, velocities(pf, pw))
-        nf = _local_update(pf, uf, face_bias, face_active, contacts.face_rho, params.mu_cells, scene.cell_friction)
-        nw = _local_update(pw, uw, wall_bias, wall_active, contacts.wall_rho, params.mu_walls, scene.wall_friction)
-        return nf, nw
+    def project_step(impulses):
+        u = relative_velocities(model, contacts, velocities(impulses))
+        new = (
+            _local_update(impulses[0], u[0], face_bias, face_active, contacts.face_rho, params.mu_cells,
+                          scene.cell_friction),
+            _local_update(impulses[1], u[1], wall_bias, wall_active, contacts.wall_rho, params.mu_walls,
+                          scene.wall_friction),
+        )
+        if contacts.dashpots is not None:
+            new = new + (_dashpot_update(impulses[2], u[2], contacts.dashpots),)
+        return new
 
     if scene.solver.method == "jacobi":
         def advance(state):
-            pf, pw = state["p"]
-            return {"p": project_step(pf, pw), "prev": (pf, pw)}
+            return {"p": project_step(state["p"]), "prev": state["p"]}
 
-        state = {"p": (face0, wall0), "prev": (face0, wall0)}
+        state = {"p": start, "prev": start}
     else:
         # Nesterov-accelerated projected gradient with gradient restart (O'Donoghue and
         # Candes): the step from the extrapolated point y, momentum dropped wherever the step
         # turns against the last move. The restart test is per point: a global one needs a
         # reduction per iteration, which on XLA:CPU costs as much as the iteration itself.
         def advance(state):
-            pf, pw = state["p"]
-            yf, yw = state["y"]
             t = state["t"]
-            nf, nw = project_step(yf, yw)
+            new = project_step(state["y"])
             t_next = 0.5 * (1.0 + jnp.sqrt(1.0 + 4.0 * t * t))
             beta = (t - 1.0) / t_next
 
@@ -134,16 +145,14 @@ def solve_contacts(model, contacts, params, scene, v_free, w_free, inv_inertia, 
                 turn = jnp.sum((y - n) * (n - p), axis=-1, keepdims=True) > 0
                 return n + jnp.where(turn, 0.0, beta) * (n - p)
 
-            y = (extrapolate(nf, pf, yf), extrapolate(nw, pw, yw))
-            return {"p": (nf, nw), "prev": (pf, pw), "y": y, "t": t_next}
+            y = tuple(extrapolate(n, p, y) for n, p, y in zip(new, state["p"], state["y"]))
+            return {"p": new, "prev": state["p"], "y": y, "t": t_next}
 
-        state = {"p": (face0, wall0), "prev": (face0, wall0), "y": (face0, wall0),
-                 "t": jnp.ones((), v_free.dtype)}
+        state = {"p": start, "prev": start, "y": start, "t": jnp.ones((), v_free.dtype)}
 
     def residual(state):
-        (nf, nw), (pf, pw) = state["p"], state["prev"]
-        change = jnp.sum((nf - pf) ** 2) + jnp.sum((nw - pw) ** 2)
-        size = jnp.sum(nf**2) + jnp.sum(nw**2)
+        change = sum(jnp.sum((n - p) ** 2) for n, p in zip(state["p"], state["prev"]))
+        size = sum(jnp.sum(n**2) for n in state["p"])
         return jnp.sqrt(change / (size + tiny))
 
     if tol > 0:
@@ -161,6 +170,5 @@ def solve_contacts(model, contacts, params, scene, v_free, w_free, inv_inertia, 
         state = jax.lax.fori_loop(0, scene.solver.max_iter, lambda _, st: advance(st), state)
         iters = jnp.asarray(scene.solver.max_iter, jnp.int32)
     res = residual(state)
-    pf, pw = state["p"]
-    v6 = velocities(pf, pw)
-    return pf, pw, v6[:, :3], v6[:, 3:], iters, res
+    v6 = velocities(state["p"])
+    return state["p"], v6[:, :3], v6[:, 3:], iters, res

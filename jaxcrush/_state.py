@@ -29,6 +29,8 @@ class State:
         face_impulse: ``[b, k, m]`` last step's impulses at the face points (m = 1 normal, or
             3 = n, t, s with cell friction): the warm start.
         wall_impulse: ``[w, m]`` likewise at the wall points.
+        bond_impulse: ``[b, c]`` last step's implicit dashpot impulses (c = 3 in case A, 1 in
+            case B; c = 0 with explicit dashpots).
         step: int32 number of steps taken.
         work: external work done on the grain (by the walls, and gravity if any).
         dissipated: energy dissipated by bond damping, contacts and bond breakage.
@@ -45,6 +47,7 @@ class State:
     bond_break_mode: jnp.ndarray
     face_impulse: jnp.ndarray
     wall_impulse: jnp.ndarray
+    bond_impulse: jnp.ndarray
     step: jnp.ndarray
     work: jnp.ndarray
     dissipated: jnp.ndarray
@@ -60,6 +63,7 @@ def initial_state(model, scene) -> State:
     w = model.wall_cell.shape[-1]
     mf = 3 if scene.cell_friction else 1
     mw = 3 if scene.wall_friction else 1
+    mb = (3 if scene.bond_tangential else 1) if scene.bond_damping == "implicit" else 0
     zero = jnp.zeros((), dtype)
     return State(
         displacement=jnp.zeros((n, 3), dtype),
@@ -71,6 +75,7 @@ def initial_state(model, scene) -> State:
         bond_break_mode=jnp.full((b,), -1, jnp.int32),
         face_impulse=jnp.zeros((b, k, mf), dtype),
         wall_impulse=jnp.zeros((w, mw), dtype),
+        bond_impulse=jnp.zeros((b, mb), dtype),
         step=jnp.zeros((), jnp.int32),
         work=zero,
         dissipated=zero,

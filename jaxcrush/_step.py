@@ -7,7 +7,8 @@ With theta in [0.5, 1] the step is a drift-kick-drift splitting:
    the overloaded ones, then the free velocities ``v_free = v + dt M^-1 F`` (with the
    gyroscopic term);
 3. contacts posed at ``q_m``: projected Jacobi for the impulses P, warm-started from the
-   previous step, and ``v+ = v_free + M^-1 H P``;
+   previous step, and ``v+ = v_free + M^-1 H P`` (with implicit dashpots, ``_dashpots``,
+   their impulses are rows of the same solve and step 2 has the springs only);
 4. drift ``q+ = q_m + theta dt v+``.
 
 theta = 1 is symplectic Euler for the bonds and theta = 1/2 the Stormer-Verlet drift-kick-
@@ -21,8 +22,9 @@ import jax.numpy as jnp
 from . import _rotation as rot
 from . import _vec as vec
 from ._pytree import pytree_dataclass
-from ._bonds import bond_geometry, bond_update
+from ._bonds import bond_geometry, bond_update, dashpot_eta
 from ._contacts import contact_geometry, relative_velocities
+from ._dashpots import dashpot_rows
 from ._solver import solve_contacts
 from ._state import State
 
@@ -74,13 +76,18 @@ def step(scene, model, params, state: State):
     w_free = w + dt * vec.matvec(inv_inertia, torque - gyro)
 
     contacts = contact_geometry(model, params, scene, disp_m, rot_m, geometry[0], time_m, inv_inertia)
-    if scene.solver.warm_start:
-        face0, wall0 = state.face_impulse, state.wall_impulse
-    else:
-        face0, wall0 = jnp.zeros_like(state.face_impulse), jnp.zeros_like(state.wall_impulse)
-    pf, pw, v_new, w_new, iters, res = solve_contacts(
-        model, contacts, params, scene, v_free, w_free, inv_inertia, face0, wall0, dt
+    start = (state.face_impulse, state.wall_impulse)
+    if scene.bond_damping == "implicit":
+        eta = dashpot_eta(model, params, 3 if scene.bond_tangential else 1)
+        arm = model.bond_arm + geometry[2]
+        contacts = contacts.replace(dashpots=dashpot_rows(model, scene, geometry[0], arm, eta, intact, inv_inertia))
+        start = start + (state.bond_impulse,)
+    if not scene.solver.warm_start:
+        start = tuple(jnp.zeros_like(s) for s in start)
+    impulses, v_new, w_new, iters, res = solve_contacts(
+        model, contacts, params, scene, v_free, w_free, inv_inertia, start, dt
     )
+    pf, pw = impulses[:2]
 
     disp_new, rot_new = _drift(disp_m, rot_m, v_new, w_new, theta * dt)
 
@@ -89,9 +96,10 @@ def step(scene, model, params, state: State):
     # the walls' work plus minus the contact dissipation. (Measuring it from the free
     # velocities instead would count the bond kick that a static contact cancels every
     # step, dt^2 F M^-1 F / 2, as dissipation.)
-    uf0, uw0 = relative_velocities(model, contacts, jnp.concatenate([v, w], axis=1))
-    uf1, uw1 = relative_velocities(model, contacts, jnp.concatenate([v_new, w_new], axis=1))
-    contact_loss = -0.5 * (jnp.sum(pf * (uf0 + uf1)) + jnp.sum(pw * (uw0 + uw1)))
+    u0 = relative_velocities(model, contacts, jnp.concatenate([v, w], axis=1))
+    u1 = relative_velocities(model, contacts, jnp.concatenate([v_new, w_new], axis=1))
+    contact_loss = -0.5 * sum(jnp.sum(p * (a + b)) for p, a, b in zip(impulses, u0, u1))
+    uf1, uw1 = u1[:2]
     work = jnp.sum(pw[:, 0] * contacts.wall_speed)
     if scene.gravity is not None:
         g = jnp.asarray(scene.gravity, v.dtype)
@@ -122,6 +130,7 @@ def step(scene, model, params, state: State):
         bond_break_mode=jnp.where(broken_now, mode, state.bond_break_mode),
         face_impulse=pf,
         wall_impulse=pw,
+        bond_impulse=impulses[2] if len(impulses) > 2 else state.bond_impulse,
         step=state.step + 1,
         work=state.work + work,
         dissipated=state.dissipated + dt * damping_power + contact_loss + released,

@@ -77,25 +77,33 @@ def _largest_eigenvalue(operator, n: int) -> float:
     return float(eigsh(op, k=1, which="LA", tol=1e-4, v0=start, return_eigenvectors=False, maxiter=5000)[0])
 
 
-def stability_limit(model, params, tangential: bool, frame_terms: bool) -> dict:
-    """``{"dt_limit", "omega_max", "damping_max"}`` for the bonds of ``model`` under ``params``
-    (``frame_terms``: the bond forces come from the energy, see ``_bond_rows``).
-
-    ``omega_max^2`` and ``damping_max`` are the largest eigenvalues of M^-1 K and M^-1 C.
-    """
-    b, bond, comps = _bond_rows(model, tangential, frame_terms)
+def _bond_coefficients(model, params, bond, comps):
+    """Per bond row: stiffness k and dashpot eta."""
     stiff = np.concatenate([
         (float(params.k_n) if c == 0 else float(params.k_t)) * model.bond_area / model.bond_length
         for c in comps
     ])
-    eta = 2 * float(params.damping) * np.sqrt(stiff * model.bond_mred[bond])
+    return stiff, 2 * float(params.damping) * np.sqrt(stiff * model.bond_mred[bond])
+
+
+def stability_limit(model, params, tangential: bool, frame_terms: bool, implicit_damping: bool = False) -> dict:
+    """``{"dt_limit", "omega_max", "damping_max"}`` for the bonds of ``model`` under ``params``
+    (``frame_terms``: the bond forces come from the energy, see ``_bond_rows``).
+
+    ``omega_max^2`` and ``damping_max`` are the largest eigenvalues of M^-1 K and M^-1 C.
+    With ``implicit_damping`` the dashpots are solved with the contacts and only the springs
+    bound the step: ``dt_lim = 2 / omega_max`` (an implicit dashpot only widens a mode's limit,
+    to ``(c + sqrt(c^2 + 4 omega^2)) / omega^2``).
+    """
+    b, bond, comps = _bond_rows(model, tangential, frame_terms)
+    stiff, eta = _bond_coefficients(model, params, bond, comps)
     l_inv = _mass_factor(model)
     a = b @ l_inv.T  # the symmetric forms are L^-1 B^T diag B L^-T
     n = a.shape[1]
     lam_k = _largest_eigenvalue(lambda x: a.T @ (stiff * (a @ x)), n)
     lam_c = _largest_eigenvalue(lambda x: a.T @ (eta * (a @ x)), n) if np.any(eta > 0) else 0.0
     omega = np.sqrt(max(lam_k, 0.0))
-    limit = 4.0 / (lam_c + np.sqrt(lam_c**2 + 4 * omega**2))
+    limit = 2.0 / omega if implicit_damping else 4.0 / (lam_c + np.sqrt(lam_c**2 + 4 * omega**2))
     return {"dt_limit": float(limit), "omega_max": float(omega), "damping_max": float(lam_c)}
 
 
@@ -136,12 +144,27 @@ def _contact_rows(model, face_friction: bool, wall_friction: bool):
     return mat, np.concatenate(mult).astype(float)
 
 
-def jacobi_lambda_max(model, face_friction: bool, wall_friction: bool) -> float:
-    """``lambda_max(D^-1 W)`` for all contact rows of ``model`` in the reference configuration
-    (D: the diagonal of W times the rows' multiplicities)."""
+def jacobi_lambda_max(model, face_friction: bool, wall_friction: bool, dashpots: dict | None = None) -> float:
+    """``lambda_max(D^-1 (W + C))`` for all rows of the step's problem in the reference
+    configuration: the contact rows (D: the diagonal of W times the rows' multiplicities,
+    C = 0) and, with ``dashpots = {"params", "tangential", "dt"}``, the implicit dashpot rows
+    (compliance C = 1 / (dt eta), multiplicity 1 + the face's points on the rows they share
+    with them; the same D as ``_dashpots.dashpot_rows``)."""
     rows, mult = _contact_rows(model, face_friction, wall_friction)
+    compliance = np.zeros(rows.shape[0])
+    if dashpots is not None:
+        b, bond, comps = _bond_rows(model, dashpots["tangential"], False)
+        _, eta = _bond_coefficients(model, dashpots["params"], bond, comps)
+        admittance = dashpots["dt"] * eta
+        keep = admittance > 0
+        points = model.face_mask.sum(axis=1)[bond]
+        shared = np.concatenate([np.full(len(model.bond_length), c == 0 or face_friction, float) for c in comps])
+        rows = sp.vstack([rows, b[keep]], format="csr")
+        mult = np.concatenate([mult, (1.0 + points * shared)[keep]])
+        compliance = np.concatenate([compliance, 1.0 / admittance[keep]])
     h = rows @ _mass_factor(model).T
-    diag = np.asarray(h.multiply(h).sum(axis=1)).ravel() * mult
+    diag = np.asarray(h.multiply(h).sum(axis=1)).ravel() * mult + compliance
     scale = 1.0 / np.sqrt(diag)
     hs = sp.diags(scale) @ h
-    return _largest_eigenvalue(lambda x: hs @ (hs.T @ x), hs.shape[0])
+    shift = scale**2 * compliance
+    return _largest_eigenvalue(lambda x: hs @ (hs.T @ x) + shift * x, hs.shape[0])

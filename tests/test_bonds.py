@@ -9,8 +9,9 @@ from scipy.spatial.transform import Rotation
 
 import jaxcrush as jc
 from jaxcrush import _rotation as rot
-from jaxcrush._bonds import bond_geometry, bond_update, stretch_at
+from jaxcrush._bonds import bond_geometry, bond_update, elastic_energy, stretch_at
 from jaxcrush._contacts import contact_geometry
+from jaxcrush._records import kinetic_energy
 from jaxcrush._simulate import prepare
 from jaxcrush._state import SHEAR_S, SHEAR_T, TENSION, initial_state
 from jaxcrush._step import step
@@ -70,25 +71,71 @@ def test_two_cell_bond_force_and_exact_break(pair, mode, axis, brk):
     np.testing.assert_array_equal(force, 0.0)
 
 
-def test_free_oscillation_has_the_damping_ratio(pair):
-    xi = 0.1
-    scene = FREE.replace(bond_tangential=False)
+def oscillate(pair, damping, xi, dt_periods=None, dt_over_limit=None, steps=2400):
+    """A free normal oscillation of the two-cell bond (no contacts): ``(x [steps], energy
+    [steps], model, info)`` with energy = kinetic + elastic + dissipated."""
+    scene = FREE.replace(bond_tangential=False, bond_damping=damping)
     params = free_params(k_t=0.0, damping=xi, sigma_n=10.0)
     model, params, info = prepare(pair, scene, params)
     omega = np.sqrt(2.0 / float(model.bond_mred[0]))  # k = 2, m_red = m / 2
-    model = model.replace(face_mask=jnp.zeros_like(model.face_mask),  # the bond alone
-                          dt=jnp.asarray(2 * np.pi / omega / 400))
+    dt = 2 * np.pi / omega / dt_periods if dt_periods else dt_over_limit * info["dt_limit"]
+    # The bond alone: no contact points, so an implicit dashpot is a single row of the solve,
+    # lambda_max(D^-1 (W + C)) = 1 exactly.
+    model = model.replace(face_mask=jnp.zeros_like(model.face_mask), dt=jnp.asarray(dt),
+                          jacobi_step=jnp.asarray(1.0))
     state = initial_state(model, scene)
     state = state.replace(displacement=jnp.array([[-1e-3, 0, 0], [1e-3, 0, 0]]))
-    run = jax.jit(lambda s: jax.lax.scan(lambda c, _: (step(scene, model, params, c)[0], c.displacement[1, 0]),
-                                         s, None, length=2400)[1])
-    x = np.asarray(run(state))
+
+    def body(c, _):
+        c = step(scene, model, params, c)[0]
+        rec = _record_energy(scene, model, params, c)
+        return c, (c.displacement[1, 0], rec)
+
+    x, energy = jax.jit(lambda s: jax.lax.scan(body, s, None, length=steps)[1])(state)
+    return np.asarray(x), np.asarray(energy), model, info, omega
+
+
+def _record_energy(scene, model, params, state):
+    stretch = stretch_at(model, state.displacement, state.rotation, 1)
+    return (kinetic_energy(model, state) + elastic_energy(model, params, stretch, state.bond_intact, 1)
+            + state.dissipated)
+
+
+@pytest.mark.parametrize("damping", ["explicit", "implicit"])
+def test_free_oscillation_has_the_damping_ratio(pair, damping):
+    xi = 0.1
+    x, energy, model, _, omega = oscillate(pair, damping, xi, dt_periods=400)
     peaks = np.flatnonzero((x[1:-1] > x[:-2]) & (x[1:-1] >= x[2:])) + 1
     ratios = np.log(x[peaks[:-1]] / x[peaks[1:]])
     measured = ratios / np.sqrt(4 * np.pi**2 + ratios**2)
     np.testing.assert_allclose(measured, xi, rtol=0.02)
     period = np.diff(peaks).mean() * float(model.dt)
     assert period == pytest.approx(2 * np.pi / (omega * np.sqrt(1 - xi**2)), rel=0.01)
+    if damping == "implicit":
+        # The dashpot impulses are booked as -Q.(U + U+)/2, the kinetic energy change they
+        # cause: what remains is the springs' symplectic-Euler energy error, bounded by about
+        # omega dt / 2 while the bond oscillates, and gone once it has come to rest (the
+        # dissipated energy is then all of the initial energy).
+        e0 = 0.5 * 2.0 * (2e-3) ** 2
+        omega_dt = omega * float(model.dt)
+        np.testing.assert_allclose(energy, e0, rtol=omega_dt)
+        assert energy[-1] == pytest.approx(e0, rel=1e-4)
+
+
+@pytest.mark.parametrize("damping", ["explicit", "implicit"])
+def test_stability_limit_of_one_bond(pair, damping):
+    # One normal mode, omega^2 = k / m_red, damping c = eta / m_red = 2 xi omega: explicit
+    # dashpots bound dt by 4 / (c + sqrt(c^2 + 4 omega^2)), implicit ones by 2 / omega.
+    xi = 1.0
+    _, _, model, info, omega = oscillate(pair, damping, xi, dt_periods=400, steps=1)
+    c = 2 * xi * omega
+    expect = 2 / omega if damping == "implicit" else 4 / (c + np.sqrt(c * c + 4 * omega**2))
+    assert info["dt_limit"] == pytest.approx(expect, rel=1e-3)
+    # Below the limit the oscillation decays, above it (undamped springs for implicit) it grows.
+    below = oscillate(pair, damping, xi, dt_over_limit=0.98, steps=400)[0]
+    assert np.all(np.isfinite(below)) and abs(below[-1]) < 1e-3
+    above = oscillate(pair, damping, 0.0 if damping == "implicit" else xi, dt_over_limit=1.05, steps=400)[0]
+    assert not (abs(above[-1]) < 1e-3)
 
 
 @pytest.mark.parametrize("mode", ["points", "energy"])

@@ -59,6 +59,23 @@ def test_momentum_and_energy_bookkeeping(small):
             assert abs(w - ke - el - dis) < 1e-3 * w
 
 
+def test_implicit_dashpots_follow_the_explicit_curve_at_a_larger_step(small):
+    # The dashpots only damp the transients: in the quasi-static phase the implicit variant,
+    # at its ~6x larger step, must give the explicit scheme's force-displacement curve.
+    runs = {}
+    for damping in ("explicit", "implicit"):
+        runs[damping] = jc.simulate(small, jc.Scene.diametral("A", bond_damping=damping),
+                                    max_displacement=4e-4, progress=False)
+    exp, imp = runs["explicit"], runs["implicit"]
+    assert imp.dt > 4 * exp.dt
+    assert imp.broken_count.sum() == 0 and exp.broken_count.sum() == 0
+    late = imp.top_displacement > 2e-4
+    ref = np.interp(imp.top_displacement[late], exp.top_displacement, exp.wall_normal_force[:, 0])
+    np.testing.assert_allclose(imp.wall_normal_force[late, 0], ref, rtol=0.01)
+    # The step still closes the momentum balance and the walls' forces agree.
+    np.testing.assert_allclose(imp.wall_normal_force[late, 1], imp.wall_normal_force[late, 0], rtol=0.01)
+
+
 def crack_statistics(tess, res):
     """Broken bonds at the peak: how many lie within 0.1 d of x = 0, and how many right under
     the walls (|y| > 0.4); and the fragment masses at 2.5 delta_crit."""

@@ -75,6 +75,8 @@ def test_bad_run_arguments_are_refused_before_any_work(tess, kwargs, match):
     (dict(dtype="float16"), "dtype"),
     (dict(contact_correction=0.0), "contact_correction"),
     (dict(bond_forces="springs"), "bond_forces"),
+    (dict(bond_damping="semi"), "bond_damping"),
+    (dict(bond_damping="implicit", bond_forces="energy"), "needs bond_forces='points'"),
 ])
 def test_bad_scenes_are_refused(kwargs, match):
     with pytest.raises(ValueError, match=match):
