@@ -190,6 +190,32 @@ class Scene:
         walls = (Wall("top", (0.0, -1.0, 0.0), moving=True), Wall("bottom", (0.0, 1.0, 0.0)))
         return cls(walls=walls, **{**case_terms(case), **overrides})
 
+    @classmethod
+    def three_contacts(cls, alpha: float, case: str = "A", gap: float = 0.0, **overrides) -> "Scene":
+        """Three contacts (the paper's drop-weight geometry): the top wall (moving in -y) and
+        two fixed lateral walls ``"right"`` and ``"left"`` touching the prism at
+        ``(+-R sin alpha, -R cos alpha)``, their normals pointing at the axis.
+
+        Args:
+            alpha: half angle between the lateral contacts, in [0, pi/2) (radians); at 0 both
+                lateral walls are the bottom plane (the diametral test with the bottom force
+                split between them).
+            gap: lateral walls shifted away from the grain by this distance (units of d).
+        """
+        _check_alpha(alpha, 0.0, "three_contacts")
+        walls = (Wall("top", (0.0, -1.0, 0.0), moving=True),) + _laterals(alpha, gap)
+        return cls(walls=walls, **{**case_terms(case), **overrides})
+
+    @classmethod
+    def four_contacts(cls, alpha: float = math.pi / 4, case: str = "A", gap: float = 0.0,
+                      **overrides) -> "Scene":
+        """Four contacts: top (moving), bottom (fixed) and the two lateral walls of
+        ``three_contacts`` at ``alpha`` in (0, pi/2), optionally shifted away by ``gap`` (units
+        of d; the paper shifts them by zeta0, the top displacement at the unshifted peak)."""
+        _check_alpha(alpha, None, "four_contacts")
+        walls = (Wall("top", (0.0, -1.0, 0.0), moving=True), Wall("bottom", (0.0, 1.0, 0.0))) + _laterals(alpha, gap)
+        return cls(walls=walls, **{**case_terms(case), **overrides})
+
     def replace(self, **changes) -> "Scene":
         return dataclasses.replace(self, **changes)
 
@@ -206,3 +232,17 @@ def case_terms(case: str) -> dict:
     if case == "A":
         return dict(case="A", bond_tangential=True, cell_friction=False, wall_friction=True)
     return dict(case="B", bond_tangential=False, cell_friction=True, wall_friction=True)
+
+
+def _check_alpha(alpha, low_closed, scene):
+    ok = isinstance(alpha, (int, float)) and math.isfinite(alpha) and alpha < math.pi / 2
+    ok = ok and (alpha >= 0 if low_closed is not None else alpha > 0)
+    if not ok:
+        interval = "[0, pi/2)" if low_closed is not None else "(0, pi/2)"
+        note = "" if low_closed is not None else " (at 0 the lateral walls would be the bottom wall)"
+        raise ValueError(f"{scene}: alpha must lie in {interval} radians, got {alpha!r}{note}")
+
+
+def _laterals(alpha: float, gap: float) -> tuple[Wall, Wall]:
+    s, c = math.sin(alpha), math.cos(alpha)
+    return Wall("right", (-s, c, 0.0), gap=gap), Wall("left", (s, c, 0.0), gap=gap)

@@ -1,0 +1,55 @@
+"""Scene presets: wall placement, refusal of impossible scenes, and the static balance of a
+three-contact test before the first break."""
+
+import math
+
+import numpy as np
+import pytest
+
+import jaxcrush as jc
+
+
+@pytest.mark.parametrize("alpha", [0.0, math.pi / 6, math.pi / 3, math.radians(80)])
+def test_three_contact_walls_touch_the_prism_with_normals_at_the_axis(alpha):
+    scene = jc.Scene.three_contacts(alpha)
+    assert scene.wall_names == ("top", "right", "left")
+    for wall, sign in zip(scene.walls[1:], (1, -1)):
+        contact = 0.5 * np.array([sign * math.sin(alpha), -math.cos(alpha), 0.0])
+        # The normal points from the contact to the axis.
+        np.testing.assert_allclose(wall.normal, -contact / 0.5, atol=1e-15)
+        # The wall plane touches the prism (inscribed polygon: within its sagitta).
+        h = jc.Prism().support(-np.array(wall.normal))
+        assert 0.5 * math.cos(math.pi / 290) - 1e-12 <= h <= 0.5 + 1e-12
+
+
+@pytest.mark.parametrize("make, match", [
+    (lambda: jc.Scene.three_contacts(-0.1), r"alpha must lie in \[0, pi/2\) radians, got -0.1"),
+    (lambda: jc.Scene.three_contacts(math.pi / 2), r"alpha must lie in \[0, pi/2\)"),
+    (lambda: jc.Scene.three_contacts(float("nan")), "alpha must lie"),
+    (lambda: jc.Scene.four_contacts(0.0), r"alpha must lie in \(0, pi/2\).*bottom wall"),
+    (lambda: jc.Scene.four_contacts(gap=-1e-3), "gap must be a finite number >= 0"),
+    (lambda: jc.Scene.three_contacts(0.5, case="C"), "case must be one of"),
+])
+def test_impossible_scenes_are_refused(make, match):
+    with pytest.raises(ValueError, match=match):
+        make()
+
+
+def test_three_contacts_balance_forces_before_the_first_break():
+    tess = jc.tessellate_cylinder(200, seed=2)
+    alpha = math.pi / 3
+    scene = jc.Scene.three_contacts(alpha)
+    res = jc.simulate(tess, scene, max_displacement=5e-4, progress=False)
+    assert res.broken_count.sum() == 0
+    late = res.top_displacement > 3e-4  # past the start-up transient
+    top, right, left = res.wall_normal_force[late].T
+    t_right, t_left = res.wall_tangential_force[late, 1:].T
+    # Mirror symmetry of the loading (the tessellation is not symmetric: a few per cent).
+    np.testing.assert_allclose(right, left, rtol=0.15)
+    # Vertical balance: the top force against the laterals' normal and friction forces;
+    # friction acts up along the wall (the grain is pushed down and out), at most mu N.
+    # (The tangential record is a magnitude: any out-of-plane part makes "vertical" a
+    # slight overestimate.)
+    vertical = (right + left) * math.cos(alpha) + (t_right + t_left) * math.sin(alpha)
+    np.testing.assert_allclose(vertical, top, rtol=0.02)
+    assert np.all(np.maximum(t_right / right, t_left / left) <= jc.Params().mu_walls * (1 + 1e-6))
