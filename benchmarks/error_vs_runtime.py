@@ -1,0 +1,222 @@
+"""Error against run time of the numerical settings, per reference scene.
+
+    python benchmarks/error_vs_runtime.py [--quick] [--sizes 500 2000] [--scenes alpha0 alpha60]
+                                          [--cases A B] [--variants NAME ...] [--results FILE]
+
+For each scene (N cells, alpha, case): a tightly converged float64 reference (APGD with a
+high iteration cap at the faithful explicit scheme, and the same at twice the cap to show
+that the answer has stopped changing), then every variant of the grid, each measured as
+
+* wall time of the run (compile apart),
+* relative error of Fmax and of delta_crit,
+* L2 error of the loading wall's force-displacement curve up to 2 delta_crit (relative to the
+  reference curve's norm, on the reference's record points),
+* the fraction of the bonds broken by the peak (in either run) that are not broken in both.
+
+Writes a table per scene into ``--results`` (between markers, the rest of the file kept), a
+log-log Pareto plot of Fmax error against wall time next to it (PNG), and prints the
+fastest variant within 1 % on Fmax and 2 % on delta_crit in every scene. ``--quick`` runs a
+small grid at N = 80 (tens of minutes); the full grid is hours on a 2-core CPU.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import pathlib
+import re
+
+import numpy as np
+
+import jaxcrush as jc
+
+from _machine import describe_machine
+
+SCENES = {"alpha0": 0.0, "alpha60": math.pi / 3}
+
+# name -> (Scene overrides, simulate keyword arguments)
+VARIANTS = {
+    "default": ({}, {}),
+    "apgd K=30": ({"solver": jc.Solver(max_iter=30)}, {}),
+    "apgd K=50": ({"solver": jc.Solver(max_iter=50)}, {}),
+    "apgd K=200": ({"solver": jc.Solver(max_iter=200)}, {}),
+    "apgd K=100 relaxation 0.5": ({"solver": jc.Solver(max_iter=100, relaxation=0.5)}, {}),
+    "apgd K=300 tol 1e-4": ({"solver": jc.Solver(max_iter=300, tol=1e-4)}, {}),
+    "apgd K=100 cold start": ({"solver": jc.Solver(max_iter=100, warm_start=False)}, {}),
+    "jacobi K=30": ({"solver": jc.Solver(method="jacobi", max_iter=30)}, {}),
+    "jacobi K=100": ({"solver": jc.Solver(method="jacobi", max_iter=100)}, {}),
+    "jacobi K=100 relaxation 1.0": ({"solver": jc.Solver(method="jacobi", max_iter=100, relaxation=1.0)}, {}),
+    "dt 0.5 limit": ({}, {"dt_safety": 0.5}),
+    "1 point per face": ({"points_per_face": 1}, {}),
+    "3 points per face": ({"points_per_face": 3}, {}),
+    "every vertex": ({"points_per_face": 0}, {}),
+    "implicit dashpots K=100": ({"bond_damping": "implicit"}, {}),
+    "implicit dashpots K=200": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=200)}, {}),
+    "implicit dashpots K=300": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=300)}, {}),
+    "float32": ({"dtype": "float32"}, {}),
+}
+QUICK_VARIANTS = ("default", "apgd K=50", "apgd K=200", "jacobi K=100", "apgd K=100 cold start",
+                  "3 points per face", "implicit dashpots K=100", "implicit dashpots K=300", "float32")
+BEGIN, END = "<!-- error_vs_runtime: begin -->", "<!-- error_vs_runtime: end -->"
+
+
+def make_scene(alpha: float, case: str, **overrides) -> jc.Scene:
+    if alpha == 0:
+        return jc.Scene.diametral(case, **overrides)
+    return jc.Scene.three_contacts(alpha, case, **overrides)
+
+
+def run(tess, scene, **kwargs) -> jc.Result:
+    return jc.simulate(tess, scene, max_displacement=6e-3, stop_after_peak=0.5, progress=False, **kwargs)
+
+
+def broken_by_peak(res) -> np.ndarray:
+    peak = int(np.argmax(res.wall_normal_force[:, 0]))
+    step_at = (peak + 1) * res.record_every
+    return (res.bond_break_step >= 0) & (res.bond_break_step < step_at)
+
+
+def compare(res, ref) -> dict:
+    upto = ref.top_displacement <= 2 * ref.delta_crit
+    x, f_ref = ref.top_displacement[upto], ref.wall_normal_force[upto, 0]
+    f = np.interp(x, res.top_displacement, res.wall_normal_force[:, 0], right=np.nan)
+    a, b = broken_by_peak(res), broken_by_peak(ref)
+    union = np.sum(a | b)
+    return dict(
+        fmax_error=res.fmax / ref.fmax - 1,
+        delta_error=res.delta_crit / ref.delta_crit - 1,
+        curve_error=float(np.sqrt(np.nansum((f - f_ref) ** 2) / np.sum(f_ref**2))) if np.all(np.isfinite(f))
+        else float("nan"),
+        broken_differ=float(np.sum(a ^ b) / union) if union else 0.0,
+    )
+
+
+def measure(tess, alpha, case, variants, reference_iterations, log):
+    rows = []
+    ref_scene = make_scene(alpha, case, solver=jc.Solver(max_iter=reference_iterations))
+    ref = run(tess, ref_scene)
+    check = run(tess, make_scene(alpha, case, solver=jc.Solver(max_iter=2 * reference_iterations)))
+    rows.append(dict(variant=f"reference: apgd K={reference_iterations}", wall_s=ref.wall_time,
+                     steps=ref.steps, fmax=ref.fmax, delta_crit=ref.delta_crit,
+                     fmax_error=0.0, delta_error=0.0, curve_error=0.0, broken_differ=0.0))
+    rows.append(dict(variant=f"check: apgd K={2 * reference_iterations}", wall_s=check.wall_time,
+                     steps=check.steps, fmax=check.fmax, delta_crit=check.delta_crit, **compare(check, ref)))
+    log(rows[-2]), log(rows[-1])
+    for name in variants:
+        overrides, kwargs = VARIANTS[name]
+        res = run(tess, make_scene(alpha, case, **overrides), **kwargs)
+        row = dict(variant=name, wall_s=res.wall_time, steps=res.steps, fmax=res.fmax,
+                   delta_crit=res.delta_crit, status=res.status, **compare(res, ref))
+        rows.append(row)
+        log(row)
+    return rows
+
+
+def table(rows) -> str:
+    ref_time = rows[0]["wall_s"]
+    lines = ["| variant | run s | speed-up | steps | Fmax | Fmax error | delta_crit error | curve L2 error "
+             "| broken bonds differ |", "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['variant']} | {r['wall_s']:.1f} | {ref_time / r['wall_s']:.1f} | {r['steps']} | "
+                     f"{r['fmax']:.4e} | {100 * r['fmax_error']:+.2f} % | {100 * r['delta_error']:+.2f} % | "
+                     f"{100 * r['curve_error']:.2f} % | {100 * r['broken_differ']:.0f} % |")
+    return "\n".join(lines)
+
+
+def choose(results) -> str | None:
+    """The fastest variant (summed wall time) within 1 % on Fmax and 2 % on delta_crit in
+    every scene."""
+    names = [r["variant"] for r in next(iter(results.values()))[2:]]
+    ok = []
+    for name in names:
+        rows = [next(r for r in rows if r["variant"] == name) for rows in results.values()]
+        if all(abs(r["fmax_error"]) <= 0.01 and abs(r["delta_error"]) <= 0.02 for r in rows):
+            ok.append((sum(r["wall_s"] for r in rows), name))
+    return min(ok)[1] if ok else None
+
+
+def pareto_plot(results, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 5))
+    for key, rows in results.items():
+        t = [r["wall_s"] for r in rows[2:]]
+        e = [max(abs(r["fmax_error"]), 1e-5) for r in rows[2:]]
+        ax.loglog(t, e, "o", label=key)
+        for r, ti, ei in zip(rows[2:], t, e):
+            ax.annotate(r["variant"], (ti, ei), fontsize=6)
+    ax.axhline(0.01, color="gray", lw=0.8, ls="--")
+    ax.set_xlabel("wall time of the run [s]")
+    ax.set_ylabel("|relative error of Fmax|")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+
+
+def write_results(path: pathlib.Path, text: str):
+    old = path.read_text() if path.exists() else ""
+    block = f"{BEGIN}\n{text}\n{END}"
+    if BEGIN in old and END in old:
+        new = re.sub(re.escape(BEGIN) + ".*?" + re.escape(END), lambda _: block, old, flags=re.S)
+    else:
+        new = old.rstrip() + "\n\n" + block + "\n"
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(new)
+    tmp.replace(path)  # atomic: a failure never leaves a half-written file
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true", help="N = 80, a few variants, reference K = 500")
+    ap.add_argument("--reference-iterations", type=int, default=None, help="default 1000 (500 with --quick)")
+    ap.add_argument("--sizes", type=int, nargs="+")
+    ap.add_argument("--scenes", nargs="+", default=list(SCENES), choices=list(SCENES))
+    ap.add_argument("--cases", nargs="+", default=["A", "B"], choices=["A", "B"])
+    ap.add_argument("--variants", nargs="+", choices=list(VARIANTS))
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--results", default=str(pathlib.Path(__file__).with_name("RESULTS.md")))
+    ap.add_argument("--json", default=None, help="append one JSON line per run to this file")
+    args = ap.parse_args()
+    sizes = args.sizes or ([80] if args.quick else [500, 2000])
+    ref_k = args.reference_iterations or (500 if args.quick else 1000)
+    variants = args.variants or (QUICK_VARIANTS if args.quick else tuple(VARIANTS))
+    for name in variants:
+        if name not in VARIANTS:
+            raise SystemExit(f"unknown variant {name!r}; choose from {sorted(VARIANTS)}")
+    machine = describe_machine()
+    print(machine, flush=True)
+
+    def log(row):
+        print(json.dumps(row), flush=True)
+        if args.json:
+            with open(args.json, "a") as f:
+                f.write(json.dumps(row) + "\n")
+
+    results = {}
+    for n in sizes:
+        tess = jc.tessellate_cylinder(n, seed=args.seed)
+        for scene in args.scenes:
+            for case in args.cases:
+                key = f"N={n} {scene} case {case}"
+                print(f"## {key}", flush=True)
+                results[key] = measure(tess, SCENES[scene], case, variants, ref_k, log)
+    chosen = choose(results)
+    png = pathlib.Path(args.results).with_name("error_vs_runtime.png")
+    pareto_plot(results, png)
+    text = [f"## Error against run time (`benchmarks/error_vs_runtime.py{' --quick' if args.quick else ''}`)",
+            "", machine.lstrip("# "), "",
+            f"Reference: float64, the faithful explicit scheme, APGD {ref_k} iterations per step; "
+            f"the check row doubles the cap. Pareto plot: `{png.name}`.", ""]
+    for key, rows in results.items():
+        text += [f"### {key}", "", table(rows), ""]
+    text.append(f"Fastest setting within 1 % on Fmax and 2 % on delta_crit everywhere: **{chosen}**.")
+    write_results(pathlib.Path(args.results), "\n".join(text))
+    print(f"chosen default: {chosen}")
+
+
+if __name__ == "__main__":
+    main()
