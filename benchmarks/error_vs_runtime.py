@@ -9,8 +9,8 @@ that the answer has stopped changing), then every variant of the grid, each meas
 
 * wall time of the run (compile apart),
 * relative error of Fmax and of delta_crit,
-* L2 error of the loading wall's force-displacement curve up to 2 delta_crit (relative to the
-  reference curve's norm, on the reference's record points),
+* L2 error of the loading wall's force-displacement curve up to 2 delta_crit or as far as both
+  runs went (relative to the reference curve's norm, on the reference's record points),
 * the fraction of the bonds broken by the peak (in either run) that are not broken in both.
 
 Writes a table per scene into ``--results`` (between markers, the rest of the file kept), a
@@ -78,16 +78,18 @@ def broken_by_peak(res) -> np.ndarray:
 
 
 def compare(res, ref) -> dict:
-    upto = ref.top_displacement <= 2 * ref.delta_crit
+    # Up to 2 delta_crit, or as far as both runs went (a run stops once its force has
+    # dropped far enough after the peak).
+    end = min(2 * ref.delta_crit, res.top_displacement[-1], ref.top_displacement[-1])
+    upto = ref.top_displacement <= end
     x, f_ref = ref.top_displacement[upto], ref.wall_normal_force[upto, 0]
-    f = np.interp(x, res.top_displacement, res.wall_normal_force[:, 0], right=np.nan)
+    f = np.interp(x, res.top_displacement, res.wall_normal_force[:, 0])
     a, b = broken_by_peak(res), broken_by_peak(ref)
     union = np.sum(a | b)
     return dict(
         fmax_error=res.fmax / ref.fmax - 1,
         delta_error=res.delta_crit / ref.delta_crit - 1,
-        curve_error=float(np.sqrt(np.nansum((f - f_ref) ** 2) / np.sum(f_ref**2))) if np.all(np.isfinite(f))
-        else float("nan"),
+        curve_error=float(np.sqrt(np.sum((f - f_ref) ** 2) / np.sum(f_ref**2))),
         broken_differ=float(np.sum(a ^ b) / union) if union else 0.0,
     )
 
