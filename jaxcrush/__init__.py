@@ -8,6 +8,8 @@ import jax as _jax
 
 _jax.config.update("jax_enable_x64", True)
 
+from ._analysis import (Fragments, classify_pattern, crack_surface, damage_zone_width, fragments,
+                        percolation)
 from ._domain import Box, Polytope, Prism
 from ._params import Params
 from ._scene import Scene, Solver, Wall
@@ -20,6 +22,12 @@ __version__ = "0.1.0"
 
 __all__ = [
     "Box",
+    "Fragments",
+    "classify_pattern",
+    "crack_surface",
+    "damage_zone_width",
+    "fragments",
+    "percolation",
     "Params",
     "Polytope",
     "Prism",

@@ -9,7 +9,8 @@ import time
 
 import numpy as np
 
-from ._export import cells_mesh, faces_mesh, write_vtu
+from ._analysis import classify_pattern, crack_surface, damage_zone_width, fragments, percolation
+from ._export import cells_mesh, write_vtu
 from ._plot import plot_force_displacement
 from ._scene import Scene
 from ._simulate import simulate
@@ -38,12 +39,18 @@ def _cmd_run(args) -> int:
                       + ["broken_tension", "broken_shear_t", "broken_shear_s"])
     np.savetxt(out / "curve.csv", columns, delimiter=",", header=header, comments="")
     plot_force_displacement(res, out / "force_displacement.png")
-    broken = np.flatnonzero(res.bond_break_step >= 0)
+    broken = res.bond_break_step >= 0
+    frags = fragments(tess, ~broken)
+    _, percolated = percolation(tess, res.bond_break_step, res.record_every, res.top_displacement)
+    print(f"  fragments above 10 % of the mass: {frags.main()} ({', '.join(f'{m:.2f}' for m in frags.mass[:3])}); "
+          f"percolation at {percolated:.4g} d ({percolated / res.delta_crit:.2f} delta_crit); "
+          f"pattern: {classify_pattern(tess, broken, None)}; "
+          f"damage zone width {damage_zone_width(tess, broken):.3g} d")
     rotation = _rotation_matrices(res.rotation)
     write_vtu(out / "cells.vtu", cells_mesh(tess, res.displacement, rotation,
-                                            cell_data={"displacement": res.displacement}))
-    write_vtu(out / "crack.vtu", faces_mesh(tess, broken, cell_data={
-        "break_step": res.bond_break_step[broken], "break_mode": res.bond_break_mode[broken]}))
+                                            cell_data={"displacement": res.displacement,
+                                                       "fragment": frags.label}))
+    write_vtu(out / "crack.vtu", crack_surface(tess, res.bond_break_step, res.bond_break_mode, res.dt))
     print(f"wrote {out}/curve.csv, force_displacement.png, cells.vtu (final state), crack.vtu (broken faces)")
     return 0
 

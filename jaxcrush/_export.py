@@ -67,6 +67,9 @@ def faces_mesh(tess, faces=None, cell_data=None) -> meshio.Mesh:
         name = {3: "triangle", 4: "quad"}.get(k, "polygon")
         cells.append((name, np.array([np.arange(local[i], local[i + 1]) for i in members])))
         order.extend(members)
+    if not cells:  # no faces (nothing broken yet): an empty, still well-formed mesh
+        cells = [("triangle", np.zeros((0, 3), int))]
+        blocks = {3: []}
     order = np.array(order, dtype=int)
     data = {"face_id": faces, "area": tess.face_area[faces]}
     data.update(cell_data or {})
