@@ -54,10 +54,13 @@ VARIANTS = {
     "implicit dashpots K=100": ({"bond_damping": "implicit"}, {}),
     "implicit dashpots K=200": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=200)}, {}),
     "implicit dashpots K=300": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=300)}, {}),
+    "compliant contacts kappa=100": ({"contact_stiffness": 100.0}, {}),
+    "compliant contacts kappa=1e4": ({"contact_stiffness": 1e4}, {}),
     "float32": ({"dtype": "float32"}, {}),
 }
 QUICK_VARIANTS = ("default", "apgd K=50", "apgd K=200", "jacobi K=100", "apgd K=100 cold start",
-                  "3 points per face", "implicit dashpots K=100", "implicit dashpots K=300", "float32")
+                  "3 points per face", "implicit dashpots K=100", "implicit dashpots K=300",
+                  "compliant contacts kappa=100", "float32")
 BEGIN, END = "<!-- error_vs_runtime: begin -->", "<!-- error_vs_runtime: end -->"
 
 

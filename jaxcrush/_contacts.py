@@ -33,6 +33,8 @@ class Contacts:
     Wall points ``[w]``: ``wall_frame [w, m, 3]``, ``wall_ang [w, m, 3]``, ``wall_gap``,
     ``wall_speed`` (of the wall along its normal), ``wall_rho``, ``wall_mask``.
     ``dashpots``: the implicit bond dashpots' rows of the same solve (``_dashpots``), or None.
+    ``face_compliance [b, k]``: with compliant contacts (``Scene.contact_stiffness``), each
+    face point's ``beta / (theta dt^2 K)``, K its stiffness (``_solver``); None for rigid ones.
 
     Impulses come as a tuple ``(face [b, k, m], wall [w, m])``, with ``bond [b, c]`` third
     when there are dashpot rows.
@@ -55,6 +57,7 @@ class Contacts:
     wall_rho: jnp.ndarray
     wall_mask: jnp.ndarray
     dashpots: object = None
+    face_compliance: object = None
 
 
 def contact_geometry(model, params, scene, displacement, rotation, bond_frame, time, inv_inertia):
@@ -90,11 +93,21 @@ def contact_geometry(model, params, scene, displacement, rotation, bond_frame, t
     wall_frame = jnp.concatenate([w_normal[:, None], model.wall_tangents[model.wall_index]], axis=1)[:, :m_w]
     wall_ang = vec.cross(w_arm[:, None, :], wall_frame)
     wall_w = inv_mass[c] + vec.dot(wall_ang[:, 0], vec.matvec(inv_inertia[c], wall_ang[:, 0]))
+    points = vec.sum_axis(model.face_mask.astype(face_w.dtype), axis=1)[:, None]
+    face_d = face_w * points
+    compliance = None
+    if scene.contact_stiffness is not None:
+        k_face = scene.contact_stiffness * params.k_n * model.bond_area / model.bond_length
+        beta = scene.contact_correction if scene.contact_law == "gap" else 1.0
+        compliance = jnp.broadcast_to(beta * points / (scene.theta * model.dt**2 * k_face[:, None]),
+                                      face_gap.shape)
+        face_d = face_d + compliance
     return Contacts(
+        face_compliance=compliance,
         face_frame=frame,
         face_ang=ang,
         face_gap=face_gap,
-        face_rho=model.jacobi_step / (face_w * vec.sum_axis(model.face_mask.astype(face_w.dtype), axis=1)[:, None]),
+        face_rho=model.jacobi_step / face_d,
         face_mask=model.face_mask,
         wall_frame=wall_frame,
         wall_ang=wall_ang,

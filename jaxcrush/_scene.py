@@ -127,6 +127,11 @@ class Scene:
             (inelastic for any theta; overlaps are not corrected). See ``_solver``.
         contact_correction: with the gap law, the fraction of an overlap removed per step,
             in (0, 1].
+        contact_stiffness: None (default): rigid cell-cell contacts. A number kappa > 0:
+            compliant (regularised) ones, the points of a face together as stiff as kappa
+            times the face's bond normal stiffness k_n = k_n* S / l0; solved implicitly in the
+            same solve (a compliance term on each row), so dt is not reduced; kappa -> infinity
+            recovers the rigid model. Wall contacts stay rigid. Needs the gap law.
         solver: contact-solver settings.
         gravity: a body acceleration (units of d / tau^2), or None (the paper's scenes: no
             gravity term is compiled).
@@ -146,6 +151,7 @@ class Scene:
     theta: float = 1.0
     contact_law: str = "gap"
     contact_correction: float = 0.2
+    contact_stiffness: float | None = None
     solver: Solver = Solver()
     gravity: tuple[float, float, float] | None = None
     dtype: str = "float64"
@@ -175,6 +181,13 @@ class Scene:
             raise ValueError(f"contact_correction must lie in (0, 1], got {self.contact_correction!r}")
         if self.contact_law not in _CONTACT_LAWS:
             raise ValueError(f"contact_law must be one of {_CONTACT_LAWS}, got {self.contact_law!r}")
+        if self.contact_stiffness is not None:
+            k = self.contact_stiffness
+            if not (isinstance(k, (int, float)) and math.isfinite(k) and k > 0):
+                raise ValueError(f"contact_stiffness must be None (rigid) or a finite number > 0, got {k!r}")
+            if self.contact_law != "gap":
+                raise ValueError("contact_stiffness (compliant contacts) needs contact_law='gap', "
+                                 f"got contact_law={self.contact_law!r}")
         if self.gravity is not None:
             g = tuple(float(x) for x in self.gravity)
             if len(g) != 3 or not all(math.isfinite(x) for x in g):

@@ -110,7 +110,12 @@ def prepare_host(tessellation, scene, params=None, *, dt=None, dt_safety: float 
             f"{dt / limit:.3g}); use dt <= {limit:.4g} or pass force_dt=True"
         )
     dashpots = dict(params=params, tangential=scene.bond_tangential, dt=dt) if implicit else None
-    lam = jacobi_lambda_max(host, scene.cell_friction, scene.wall_friction, dashpots)
+    compliance = None
+    if scene.contact_stiffness is not None:
+        # The same per-point compliance as _contacts.contact_geometry.
+        k_face = scene.contact_stiffness * float(params.k_n) * host.bond_area / host.bond_length
+        compliance = scene.contact_correction * host.face_mask.sum(axis=1) / (scene.theta * dt**2 * k_face)
+    lam = jacobi_lambda_max(host, scene.cell_friction, scene.wall_friction, dashpots, compliance)
     host = host.replace(dt=np.asarray(dt), jacobi_step=np.asarray(scene.solver.relaxation / lam))
     info = {**info, "dt": float(dt), "jacobi_lambda_max": lam}
     return host, params, info

@@ -7,7 +7,11 @@ Delassus operator), Signorini's condition and Coulomb's law in De Saxce's form h
     u~_n >= 0,  P_n >= 0,  P_n u~_n = 0,  P in K_mu,
     -(u~_n + mu |u_t|, u_t) in the normal cone of K_mu at P,
 
-with two choices of the law (``Scene.contact_law``):
+with two choices of the law (``Scene.contact_law``), and, for compliant contacts
+(``Scene.contact_stiffness``), ``u~_n = u_n + b + c P_n`` with the compliance
+``c = beta / (theta dt^2 K)``: at rest on an overlap g < 0 the impulse is then that of a
+spring of stiffness K, ``P_n = -dt K g``, solved implicitly in the same iteration (c -> 0
+recovers the rigid contact);
 
 * ``"gap"`` (default): ``b = (max(g, 0) + beta min(g, 0)) / (theta dt)``, g the gap where
   the problem is posed: an open point may close exactly by the end of the step, and an
@@ -57,8 +61,10 @@ def project_cone(x, mu):
     return jnp.where(polar[..., None], 0.0, out)
 
 
-def _local_update(impulse, u, bias, active, rho, mu, frictional):
+def _local_update(impulse, u, bias, active, rho, mu, frictional, compliance=None):
     un = u[..., 0] + bias
+    if compliance is not None:
+        un = un + compliance * impulse[..., 0]
     if frictional:
         ut = u[..., 1:]
         target = jnp.concatenate([(un + mu * _safe_norm(ut))[..., None], ut], axis=-1)
@@ -117,7 +123,7 @@ def solve_contacts(model, contacts, params, scene, v_free, w_free, inv_inertia, 
         u = relative_velocities(model, contacts, velocities(impulses))
         new = (
             _local_update(impulses[0], u[0], face_bias, face_active, contacts.face_rho, params.mu_cells,
-                          scene.cell_friction),
+                          scene.cell_friction, contacts.face_compliance),
             _local_update(impulses[1], u[1], wall_bias, wall_active, contacts.wall_rho, params.mu_walls,
                           scene.wall_friction),
         )

@@ -144,14 +144,19 @@ def _contact_rows(model, face_friction: bool, wall_friction: bool):
     return mat, np.concatenate(mult).astype(float)
 
 
-def jacobi_lambda_max(model, face_friction: bool, wall_friction: bool, dashpots: dict | None = None) -> float:
+def jacobi_lambda_max(model, face_friction: bool, wall_friction: bool, dashpots: dict | None = None,
+                      face_compliance: np.ndarray | None = None) -> float:
     """``lambda_max(D^-1 (W + C))`` for all rows of the step's problem in the reference
-    configuration: the contact rows (D: the diagonal of W times the rows' multiplicities,
-    C = 0) and, with ``dashpots = {"params", "tangential", "dt"}``, the implicit dashpot rows
-    (compliance C = 1 / (dt eta), multiplicity 1 + the face's points on the rows they share
-    with them; the same D as ``_dashpots.dashpot_rows``)."""
+    configuration: the contact rows (D: the diagonal of W times the rows' multiplicities plus
+    C; C = 0 for rigid contacts, ``face_compliance [b]`` on the face points' normal rows of
+    compliant ones) and, with ``dashpots = {"params", "tangential", "dt"}``, the implicit
+    dashpot rows (compliance C = 1 / (dt eta), multiplicity 1 + the face's points on the rows
+    they share with them; the same D as ``_dashpots.dashpot_rows``)."""
     rows, mult = _contact_rows(model, face_friction, wall_friction)
     compliance = np.zeros(rows.shape[0])
+    if face_compliance is not None:
+        face, _ = np.nonzero(model.face_mask)
+        compliance[:len(face)] = face_compliance[face]  # the normal rows come first
     if dashpots is not None:
         b, bond, comps = _bond_rows(model, dashpots["tangential"], False)
         _, eta = _bond_coefficients(model, dashpots["params"], bond, comps)

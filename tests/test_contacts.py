@@ -90,3 +90,39 @@ def test_residual_converges():
         overlaps.append(float(info.penetration))
     assert residuals[0] > 5 * residuals[1] > 25 * residuals[2]
     assert overlaps[2] < 0.5 * overlaps[0]
+
+
+def test_compliant_stack_settles_on_the_spring_overlaps():
+    # The stack again, bonds broken, with compliant face contacts of stiffness
+    # K = kappa k_n* S / l0 per face: at rest each face is compressed by the weight above it
+    # over K (the floor stays rigid).
+    dom = jc.Box([0, 0, 0], [0.1, 0.3, 0.1])
+    tess = jc.tessellate(np.array([[0.05, 0.05, 0.05], [0.05, 0.15, 0.05], [0.05, 0.25, 0.05]]), dom)
+    kappa = 1e4
+    scene = jc.Scene(walls=(jc.Wall("floor", (0.0, 1.0, 0.0)),), wall_window=0.01, wall_friction=False,
+                     solver=SOLVER, bond_tangential=False, gravity=(0.0, -1.0, 0.0), contact_stiffness=kappa)
+    params = jc.Params(k_n=1.0, k_t=0.0, mu_walls=0.0, sigma_n=1e3)
+    model, params, _ = prepare(tess, scene, params, dt=1e-3)
+    state = initial_state(model, scene)
+    state = state.replace(bond_intact=jnp.zeros_like(state.bond_intact))
+    state, _ = run_steps(scene, model, params, state, 4000)
+    k_face = kappa * 1.0 * 0.01 / 0.1
+    weight = 1.0 / 3.0
+    y = np.asarray(state.displacement)[:, 1]
+    order = np.argsort(tess.centroid[:, 1])
+    np.testing.assert_allclose(y[order], [0.0, -2 * weight / k_face, -3 * weight / k_face],
+                               rtol=1e-3, atol=1e-9)
+    # Nearly at rest: the contact springs' oscillation (speed ~ omega x overlap ~ 3e-2 at
+    # the start) has decayed through the implicit step's numerical damping.
+    np.testing.assert_allclose(np.asarray(state.velocity), 0.0, atol=1e-6)
+
+
+def test_stiff_compliant_contacts_recover_the_rigid_model():
+    tess = jc.tessellate_cylinder(120, seed=3)
+    forces = {}
+    for kappa in (None, 1e9, 1e2):
+        res = jc.simulate(tess, jc.Scene.diametral("A", contact_stiffness=kappa), max_displacement=2e-4,
+                          progress=False)
+        forces[kappa] = res.wall_normal_force[-1, 0]
+    assert forces[1e9] == pytest.approx(forces[None], rel=2e-3)
+    assert forces[1e2] < 0.9 * forces[None]  # softer contacts, a softer grain

@@ -77,6 +77,8 @@ def test_bad_run_arguments_are_refused_before_any_work(tess, kwargs, match):
     (dict(bond_forces="springs"), "bond_forces"),
     (dict(bond_damping="semi"), "bond_damping"),
     (dict(bond_damping="implicit", bond_forces="energy"), "needs bond_forces='points'"),
+    (dict(contact_stiffness=-1.0), r"contact_stiffness must be None \(rigid\) or a finite number > 0, got -1.0"),
+    (dict(contact_stiffness=10.0, contact_law="velocity"), "needs contact_law='gap'"),
 ])
 def test_bad_scenes_are_refused(kwargs, match):
     with pytest.raises(ValueError, match=match):
