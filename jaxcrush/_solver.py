@@ -42,23 +42,27 @@ from ._contacts import impulses_to_cells, relative_velocities
 __all__ = ["project_cone", "solve_contacts"]
 
 
-def _safe_norm(x):
-    s = x[..., 0] ** 2 + x[..., 1] ** 2  # x: [..., 2] tangential components
+def _norm2(a, b):
+    s = a * a + b * b
     pos = s > 0
-    return jnp.where(pos, jnp.sqrt(jnp.where(pos, s, 1.0)), 0.0)
+    return jnp.where(pos, jnp.sqrt(jnp.where(pos, s, 1.0)), 0.0), pos
+
+
+def _cone(xn, xt, xs, mu):
+    """Projection onto ``{|P_t| <= mu P_n}`` of components given apart (a stacked [..., 3]
+    array's strided components cost XLA:CPU twice the arithmetic)."""
+    nt, pos = _norm2(xt, xs)
+    inside = nt <= mu * xn
+    polar = mu * nt <= -xn
+    side = (xn + mu * nt) / (1.0 + mu * mu)
+    scale = jnp.where(pos, mu * side / jnp.where(pos, nt, 1.0), 0.0)
+    scale = jnp.where(inside, 1.0, jnp.where(polar, 0.0, scale))
+    return jnp.where(inside, xn, jnp.where(polar, 0.0, side)), scale * xt, scale * xs
 
 
 def project_cone(x, mu):
     """Euclidean projection of ``x [..., 3]`` (n, t, s) onto ``{|P_t| <= mu P_n}``."""
-    xn, xt = x[..., 0], x[..., 1:]
-    nt = _safe_norm(xt)
-    inside = nt <= mu * xn
-    polar = mu * nt <= -xn
-    pn = (xn + mu * nt) / (1.0 + mu * mu)
-    scale = jnp.where(nt > 0, mu * pn / jnp.where(nt > 0, nt, 1.0), 0.0)
-    side = jnp.concatenate([pn[..., None], scale[..., None] * xt], axis=-1)
-    out = jnp.where(inside[..., None], x, side)
-    return jnp.where(polar[..., None], 0.0, out)
+    return jnp.stack(_cone(x[..., 0], x[..., 1], x[..., 2], mu), axis=-1)
 
 
 def _local_update(impulse, u, bias, active, rho, mu, frictional, compliance=None):
@@ -66,11 +70,12 @@ def _local_update(impulse, u, bias, active, rho, mu, frictional, compliance=None
     if compliance is not None:
         un = un + compliance * impulse[..., 0]
     if frictional:
-        ut = u[..., 1:]
-        target = jnp.concatenate([(un + mu * _safe_norm(ut))[..., None], ut], axis=-1)
-        new = project_cone(impulse - rho[..., None] * target, mu)
-    else:
-        new = jnp.maximum(impulse[..., 0] - rho * un, 0.0)[..., None]
+        ut, us = u[..., 1], u[..., 2]
+        slip, _ = _norm2(ut, us)
+        parts = _cone(impulse[..., 0] - rho * (un + mu * slip), impulse[..., 1] - rho * ut,
+                      impulse[..., 2] - rho * us, mu)
+        return jnp.stack([jnp.where(active, c, 0.0) for c in parts], axis=-1)
+    new = jnp.maximum(impulse[..., 0] - rho * un, 0.0)[..., None]
     return jnp.where(active[..., None], new, 0.0)
 
 
