@@ -55,6 +55,20 @@ def _cmd_run(args) -> int:
     return 0
 
 
+def _cmd_reproduce(args) -> int:
+    from ._report import write_report
+    from ._study import PAPER_ALPHAS, run_study
+
+    alphas = PAPER_ALPHAS if args.alphas is None else tuple(np.radians(args.alphas))
+    print(f"the paper's study at N = {args.cells}, {args.replicates} replicate(s), alphas "
+          f"{np.round(np.degrees(alphas), 1).tolist()} deg, sizes {args.sizes or []}")
+    study = run_study(args.cells, args.replicates, alphas=alphas, sizes=tuple(args.sizes or ()))
+    command = " ".join(["jaxcrush reproduce"] + sys.argv[2:]) if args.command_line is None else args.command_line
+    path = write_report(study, args.out, command=command)
+    print(f"wrote {path} and the figures in {args.out} ({study.wall_time:.0f} s)")
+    return 0
+
+
 def _rotation_matrices(rotvec: np.ndarray) -> np.ndarray:
     from scipy.spatial.transform import Rotation
 
@@ -73,6 +87,16 @@ def main(argv=None) -> int:
     run.add_argument("--out", default="out", help="output directory")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=_cmd_run)
+    rep = sub.add_parser("reproduce", help="the paper's numerical study: figures and report.md with a "
+                                           "verdict per claim")
+    rep.add_argument("--cells", type=int, default=500, help="cells per grain")
+    rep.add_argument("--replicates", type=int, default=3, help="replicate tessellations (seeds 0, 1, ...)")
+    rep.add_argument("--alphas", type=float, nargs="+", default=None,
+                     help="lateral-contact half angles in degrees (default: 0 to 60 in steps of 10)")
+    rep.add_argument("--sizes", type=int, nargs="+", default=None, help="N of the size sweep (alpha = 0, case A)")
+    rep.add_argument("--out", default="reproduction", help="output directory")
+    rep.add_argument("--command-line", default=None, help=argparse.SUPPRESS)
+    rep.set_defaults(func=_cmd_reproduce)
     args = parser.parse_args(argv)
     try:
         return args.func(args)

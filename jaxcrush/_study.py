@@ -1,0 +1,163 @@
+"""The paper's numerical study (host-side driver): every scene it runs, summarised per run.
+
+``run_study`` runs, for each replicate tessellation: the alpha sweep (2 contacts at alpha = 0,
+3 contacts above) for cases A and B, the size sweep at alpha = 0 (case A), and the 4-contact
+runs (case A): all walls touching, then the laterals shifted by zeta0 (the top displacement
+at the unshifted peak) and by 0.1 zeta0. Each run is reduced to a ``RunSummary`` on the host;
+its Fmax and delta_crit are those of the first peak (``first_peak``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+
+import numpy as np
+
+from ._analysis import broken_before, classify_pattern, damage_zone_width, percolation
+from ._scene import Scene
+from ._simulate import simulate
+from ._tessellation import tessellate_cylinder
+
+__all__ = ["PAPER_ALPHAS", "RunSummary", "Study", "run_study"]
+
+PAPER_ALPHAS = tuple(k * math.pi / 18 for k in range(7))  # 0 to pi/3 in steps of pi/18
+
+
+@dataclasses.dataclass
+class RunSummary:
+    """One run, reduced. ``kind``: "alpha", "size" or "four" (4 contacts, ``shift`` in units
+    of zeta0). Curves: ``top_displacement [T]``, ``wall_normal_force [T, n_walls]`` (columns
+    ``wall_names``), ``broken [T]``. Crack: ``pattern``, ``percolation`` (top displacement, d;
+    nan if none), ``damage_width`` (d), ``first_break`` (top displacement of the first break),
+    ``first_break_xy [m, 2]`` (centroids of the faces broken in the first record with breaks),
+    ``peak_broken_xy [m, 2]`` (faces broken by the peak)."""
+
+    kind: str
+    case: str
+    alpha: float
+    n_cells: int
+    replicate: int
+    shift: float
+    fmax: float
+    delta_crit: float
+    n_bonds: int
+    status: str
+    wall_names: tuple
+    top_displacement: np.ndarray
+    wall_normal_force: np.ndarray
+    broken: np.ndarray
+    pattern: str
+    percolation: float
+    damage_width: float
+    first_break: float
+    first_break_xy: np.ndarray
+    peak_broken_xy: np.ndarray
+    horizontal_displacement: np.ndarray  # [n_cells] final x displacement (figure "pipi")
+    centroid_xy: np.ndarray  # [n_cells, 2]
+    wall_time: float
+
+
+@dataclasses.dataclass
+class Study:
+    """All runs of ``run_study`` and how it was called."""
+
+    cells: int
+    replicates: int
+    alphas: tuple
+    sizes: tuple
+    runs: list
+    wall_time: float
+
+    def select(self, **match) -> list:
+        return [r for r in self.runs if all(getattr(r, k) == v for k, v in match.items())]
+
+
+def first_peak(force: np.ndarray, broken: np.ndarray, drop: float = 0.8) -> int:
+    """Index of the first peak of ``force [T]``: the running maximum at the first record where,
+    with bonds broken (``broken [T]`` > 0; the start-up transient does not count), the force
+    falls below ``drop`` times it (the global maximum if it never does). After the grain has
+    split, fragments wedged between frictional walls can carry more than the intact grain
+    did; the paper's Fmax is the peak of crack initiation."""
+    running = np.maximum.accumulate(force)
+    fall = np.flatnonzero((force < drop * running) & (broken > 0))
+    end = fall[0] if len(fall) else len(force)
+    return int(np.argmax(force[:end]))
+
+
+def summarise(tess, res, kind, case, alpha, replicate, shift=0.0) -> RunSummary:
+    loading = res.wall_names.index("top")
+    force = res.wall_normal_force[:, loading]
+    broken_total = res.broken_count.sum(axis=1)
+    peak = first_peak(force, broken_total)
+    at_peak = broken_before(res.bond_break_step, (peak + 1) * res.record_every)
+    final = res.bond_break_step >= 0
+    first = int(np.argmax(broken_total > 0)) if broken_total.any() else None
+    if first is not None:
+        first_faces = broken_before(res.bond_break_step, (first + 1) * res.record_every)
+        first_xy = tess.face_centroid[first_faces][:, :2]
+    else:
+        first_xy = np.zeros((0, 2))
+    _, perc = percolation(tess, res.bond_break_step, res.record_every, res.top_displacement)
+    return RunSummary(
+        kind=kind, case=case, alpha=alpha, n_cells=tess.n_cells, replicate=replicate, shift=shift,
+        fmax=float(force[peak]), delta_crit=float(res.top_displacement[peak]), n_bonds=tess.n_faces,
+        status=res.status,
+        wall_names=res.wall_names, top_displacement=res.top_displacement,
+        wall_normal_force=res.wall_normal_force, broken=broken_total,
+        pattern=classify_pattern(tess, final, _scene_alpha(kind, alpha)),
+        percolation=perc, damage_width=damage_zone_width(tess, final),
+        first_break=float(res.top_displacement[first]) if first is not None else float("nan"),
+        first_break_xy=first_xy, peak_broken_xy=tess.face_centroid[at_peak][:, :2],
+        horizontal_displacement=res.displacement[:, 0], centroid_xy=tess.centroid[:, :2],
+        wall_time=res.wall_time,
+    )
+
+
+def _scene_alpha(kind, alpha):
+    return None if (kind != "four" and alpha == 0) else alpha
+
+
+def run_study(cells: int, replicates: int, alphas=PAPER_ALPHAS, sizes=(), four_alpha=math.pi / 4,
+              cases=("A", "B"), log=print, **simulate_kwargs) -> Study:
+    """Run the study; ``sizes`` adds the size sweep (alpha = 0, case A) at those N."""
+    if not (isinstance(cells, int) and cells >= 20):
+        raise ValueError(f"cells must be an integer >= 20, got {cells!r}")
+    if not (isinstance(replicates, int) and replicates >= 1):
+        raise ValueError(f"replicates must be an integer >= 1, got {replicates!r}")
+    alphas = tuple(float(a) for a in alphas)
+    bad = [a for a in alphas if not (0 <= a < math.pi / 2)]
+    if bad or not alphas:
+        raise ValueError(f"alphas must be a non-empty list in [0, pi/2) radians, got {list(alphas)}")
+    for n in sizes:
+        if not (isinstance(n, int) and n >= 20):
+            raise ValueError(f"sizes must be integers >= 20, got {list(sizes)}")
+    # Run on until the force has all but vanished: the crack percolates after the peak.
+    kwargs = dict(progress=False, stop_after_peak=0.05, **simulate_kwargs)
+    t0 = time.perf_counter()
+    runs = []
+
+    def run(tess, scene, kind, case, alpha, replicate, shift=0.0):
+        res = simulate(tess, scene, **kwargs)
+        summary = summarise(tess, res, kind, case, alpha, replicate, shift)
+        runs.append(summary)
+        log(f"  {kind:5s} case {case} alpha {math.degrees(alpha):5.1f} deg N={tess.n_cells} rep {replicate}"
+            f"{f' shift {shift:g} zeta0' if kind == 'four' else ''}: Fmax {summary.fmax:.4g}, delta_crit "
+            f"{summary.delta_crit:.3g}, {summary.pattern}, {res.wall_time:.0f} s")
+        return summary
+
+    for rep in range(replicates):
+        tess = tessellate_cylinder(cells, seed=rep)
+        for case in cases:
+            for alpha in alphas:
+                scene = Scene.diametral(case) if alpha == 0 else Scene.three_contacts(alpha, case)
+                run(tess, scene, "alpha", case, alpha, rep)
+        base = run(tess, Scene.four_contacts(four_alpha, "A"), "four", "A", four_alpha, rep, 0.0)
+        zeta0 = base.delta_crit
+        for shift in (1.0, 0.1):
+            run(tess, Scene.four_contacts(four_alpha, "A", gap=shift * zeta0), "four", "A", four_alpha, rep, shift)
+        for n in sizes:
+            run(tessellate_cylinder(n, seed=rep), Scene.diametral("A"), "size", "A", 0.0, rep)
+    return Study(cells=cells, replicates=replicates, alphas=alphas, sizes=tuple(sizes), runs=runs,
+                 wall_time=time.perf_counter() - t0)

@@ -1,0 +1,63 @@
+"""The reproduction pipeline at a tiny size: the machinery (runs, verdicts, figures, report),
+not the physics (that needs N in the thousands: docs/reproduction/)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from jaxcrush._claims import CLAIMS, evaluate_claims
+from jaxcrush._cli import main
+from jaxcrush._report import FIGURES
+from jaxcrush._study import run_study
+
+
+@pytest.fixture(scope="module")
+def study():
+    return run_study(40, 1, alphas=(0.0, math.pi / 3), sizes=(20, 25, 30), log=lambda *_: None,
+                     max_displacement=4e-3)
+
+
+def test_study_runs_every_scene(study):
+    kinds = [(r.kind, r.case, round(math.degrees(r.alpha)), r.shift) for r in study.runs]
+    for case in ("A", "B"):
+        assert ("alpha", case, 0, 0.0) in kinds and ("alpha", case, 60, 0.0) in kinds
+    assert {("four", "A", 45, s) for s in (0.0, 1.0, 0.1)} <= set(kinds)
+    assert sorted(r.n_cells for r in study.select(kind="size")) == [20, 25, 30]
+    shifted = study.select(kind="four", shift=1.0)[0]
+    # Shifted by zeta0: the laterals carry nothing at first.
+    lateral = shifted.wall_normal_force[:, [shifted.wall_names.index("right"), shifted.wall_names.index("left")]]
+    early = shifted.top_displacement < 0.5 * study.select(kind="four", shift=0.0)[0].delta_crit
+    assert np.all(lateral[early] == 0)
+    for r in study.runs:
+        assert np.isfinite(r.fmax) and r.fmax > 0
+
+
+def test_every_claim_gets_a_verdict_with_evidence(study):
+    claims = evaluate_claims(study)
+    assert [c[0] for c in claims] == list(range(1, len(CLAIMS) + 1)) == list(range(1, 14))
+    for number, text, evidence, verdict in claims:
+        assert verdict in ("pass", "fail", "not run") and evidence, (number, evidence)
+    # Everything this study ran is judged (only N-independence above 5000 is out of reach).
+    assert all(c[3] != "not run" for c in claims), [c for c in claims if c[3] == "not run"]
+
+
+def test_reproduce_command_writes_report_and_figures(tmp_path, capsys):
+    out = tmp_path / "rep"
+    assert main(["reproduce", "--cells", "20", "--replicates", "1", "--alphas", "0", "--out", str(out)]) == 0
+    report = (out / "report.md").read_text()
+    assert report.count("| **") == 13
+    assert "claim 5" not in report and "not run" in report  # no size sweep asked: claim 5 not run
+    for name in FIGURES:
+        assert (out / name).stat().st_size > 1000
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(cells=5, replicates=1), "cells must be an integer >= 20"),
+    (dict(cells=40, replicates=0), "replicates must be an integer >= 1"),
+    (dict(cells=40, replicates=1, alphas=(2.0,)), r"alphas must be a non-empty list in \[0, pi/2\)"),
+    (dict(cells=40, replicates=1, sizes=(3,)), "sizes must be integers >= 20"),
+])
+def test_bad_study_arguments_are_refused(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        run_study(log=lambda *_: None, **kwargs)
