@@ -153,7 +153,7 @@ def solve_contacts(model, contacts, params, scene, v_free, w_free, inv_inertia, 
             beta = (t - 1.0) / t_next
 
             def extrapolate(n, p, y):
-                turn = jnp.sum((y - n) * (n - p), axis=-1, keepdims=True) > 0
+                turn = vec.sum_axis((y - n) * (n - p), axis=-1)[..., None] > 0
                 return n + jnp.where(turn, 0.0, beta) * (n - p)
 
             y = tuple(extrapolate(n, p, y) for n, p, y in zip(new, state["p"], state["y"]))
