@@ -27,22 +27,21 @@ class Contacts:
     Jacobian form: a point's relative velocity along its frame row m is
     ``e_m . (v_q - v_p) + g_q,m . w_q - g_p,m . w_p`` with ``g = arm x e_m``.
 
-    Face points ``[b, k]``: ``face_frame [b, m, 3]`` (rows n (, t, s) of the bond frame),
-    ``face_ang [b, k, 2, m, 3]`` (arm x e for p and q), ``face_gap``, ``face_rho``,
+    Component-major layout (the small axes lead, the points trail): the solver's loop reads
+    every component as a contiguous array, which XLA:CPU vectorises (the frictional
+    iteration is ~3x faster than with trailing [..., 3] axes).
+
+    Face points ``[b, k]``: ``face_frame [m, 3, b]`` (rows n (, t, s) of the bond frame),
+    ``face_ang [2, m, 3, b, k]`` (arm x e for p and q), ``face_gap``, ``face_rho``,
     ``face_mask``.
-    Wall points ``[w]``: ``wall_frame [w, m, 3]``, ``wall_ang [w, m, 3]``, ``wall_gap``,
+    Wall points ``[w]``: ``wall_frame [m, 3, w]``, ``wall_ang [m, 3, w]``, ``wall_gap``,
     ``wall_speed`` (of the wall along its normal), ``wall_rho``, ``wall_mask``.
     ``dashpots``: the implicit bond dashpots' rows of the same solve (``_dashpots``), or None.
     ``face_compliance [b, k]``: with compliant contacts (``Scene.contact_stiffness``), each
     face point's ``beta / (theta dt^2 K)``, K its stiffness (``_solver``); None for rigid ones.
 
-    Impulses come as a tuple ``(face [b, k, m], wall [w, m])``, with ``bond [b, c]`` third
+    Impulses come as a tuple ``(face [m, b, k], wall [m, w])``, with ``bond [c, b]`` third
     when there are dashpot rows.
-
-    ``rho`` is the Jacobi step over the point's effective inverse mass along n times its
-    multiplicity (the points of its face, or of its cell on its wall): their rows of the
-    Delassus operator are nearly parallel, so that an unscaled Jacobi step would overshoot
-    by about that factor.
     """
 
     face_frame: jnp.ndarray
@@ -104,18 +103,23 @@ def contact_geometry(model, params, scene, displacement, rotation, bond_frame, t
         face_d = face_d + compliance
     return Contacts(
         face_compliance=compliance,
-        face_frame=frame,
-        face_ang=ang,
+        face_frame=jnp.transpose(frame, (1, 2, 0)),
+        face_ang=jnp.transpose(ang, (2, 3, 4, 0, 1)),
         face_gap=face_gap,
         face_rho=model.jacobi_step / face_d,
         face_mask=model.face_mask,
-        wall_frame=wall_frame,
-        wall_ang=wall_ang,
+        wall_frame=jnp.transpose(wall_frame, (1, 2, 0)),
+        wall_ang=jnp.transpose(wall_ang, (1, 2, 0)),
         wall_gap=wall_gap,
         wall_speed=speed,
         wall_rho=model.jacobi_step / (wall_w * model.wall_multiplicity),
         wall_mask=model.wall_mask,
     )
+
+
+def _weighted(weights, rows):
+    """``[3, ...]`` ``sum_m weights[m] rows[m, i]``: impulse components onto frame rows."""
+    return jnp.stack([sum(weights[m] * rows[m, i] for m in range(weights.shape[0])) for i in range(3)])
 
 
 def impulses_to_cells(model, contacts: Contacts, impulses):
@@ -125,21 +129,19 @@ def impulses_to_cells(model, contacts: Contacts, impulses):
     """
     n = model.mass.shape[0]
     p, q = model.bond_cells[:, 0], model.bond_cells[:, 1]
-    pf = impulses[0] * contacts.face_mask[..., None]
-    lin = vec.combine(vec.sum_axis(pf, axis=1), contacts.face_frame)  # [b, 3]
-    ang = vec.sum_axis(vec.combine(pf[:, :, None, :], contacts.face_ang), axis=1)  # [b, 2, 3]
+    pf = impulses[0] * contacts.face_mask
+    lin = _weighted(vec.sum_axis(pf, axis=2), contacts.face_frame)  # [3, b]
+    ang = jnp.stack([vec.sum_axis(_weighted(pf, contacts.face_ang[s]), axis=2) for s in (0, 1)])  # [2, 3, b]
     if contacts.dashpots is not None:
         rows = contacts.dashpots
-        pb = impulses[2] * rows.mask[:, None]
-        lin = lin + vec.combine(pb, rows.frame)
-        ang = ang + vec.combine(pb[:, None, :], rows.ang)
-    pw = impulses[1] * contacts.wall_mask[:, None]
-    w_lin = vec.combine(pw, contacts.wall_frame)
-    w_ang = vec.combine(pw, contacts.wall_ang)
+        pb = impulses[2] * rows.mask
+        lin = lin + _weighted(pb, rows.frame)
+        ang = ang + jnp.stack([_weighted(pb, rows.ang[s]) for s in (0, 1)])
+    pw = impulses[1] * contacts.wall_mask
     values = jnp.concatenate([
-        jnp.concatenate([lin, ang[:, 1]], axis=1),
-        -jnp.concatenate([lin, ang[:, 0]], axis=1),
-        jnp.concatenate([w_lin, w_ang], axis=1),
+        jnp.concatenate([lin, ang[1]]).T,
+        -jnp.concatenate([lin, ang[0]]).T,
+        jnp.concatenate([_weighted(pw, contacts.wall_frame), _weighted(pw, contacts.wall_ang)]).T,
     ])
     index = jnp.concatenate([q, p, model.wall_cell])
     return scatter_add(values, index, n)
@@ -147,20 +149,30 @@ def impulses_to_cells(model, contacts: Contacts, impulses):
 
 def relative_velocities(model, contacts: Contacts, velocity6):
     """Relative velocities in the rows' frames, from ``velocity6 [n, 6]`` (v, w): a tuple like
-    the impulses, ``([b, k, m]`` (q minus p), ``[w, m]`` (cell minus wall) ``(, [b, c]))``."""
+    the impulses, ``([m, b, k]`` (q minus p), ``[m, w]`` (cell minus wall) ``(, [c, b]))``."""
     p, q = model.bond_cells[:, 0], model.bond_cells[:, 1]
-    vp, vq = velocity6[p], velocity6[q]
-    dv = (vq[:, :3] - vp[:, :3])[:, None, :]
-    lin = vec.dot(contacts.face_frame, dv)  # [b, m]
-    ang = (vec.dot(contacts.face_ang[:, :, 1], vq[:, None, None, 3:])
-           - vec.dot(contacts.face_ang[:, :, 0], vp[:, None, None, 3:]))  # [b, k, m]
-    u_face = lin[:, None, :] + ang
-    vc = velocity6[model.wall_cell]
-    u_wall = vec.dot(contacts.wall_frame, vc[:, None, :3]) + vec.dot(contacts.wall_ang, vc[:, None, 3:])
-    u_wall = u_wall.at[:, 0].add(-contacts.wall_speed)
+    # Rows gathered, then turned component-major (a gather of columns is slower).
+    vp, vq = velocity6[p].T, velocity6[q].T  # [6, b]
+    dv = vq[:3] - vp[:3]
+
+    m_f = contacts.face_frame.shape[0]
+    g = contacts.face_ang
+    u_face = jnp.stack([
+        sum(contacts.face_frame[m, i] * dv[i] for i in range(3))[:, None]
+        + sum(g[1, m, i] * vq[3 + i][:, None] - g[0, m, i] * vp[3 + i][:, None] for i in range(3))
+        for m in range(m_f)
+    ])
+    vc = velocity6[model.wall_cell].T
+    u_wall = jnp.stack([
+        sum(contacts.wall_frame[m, i] * vc[i] + contacts.wall_ang[m, i] * vc[3 + i] for i in range(3))
+        for m in range(contacts.wall_frame.shape[0])
+    ])
+    u_wall = u_wall.at[0].add(-contacts.wall_speed)
     if contacts.dashpots is None:
         return u_face, u_wall
-    rows = contacts.dashpots
-    u_bond = (vec.dot(rows.frame, dv) + vec.dot(rows.ang[:, 1], vq[:, None, 3:])
-              - vec.dot(rows.ang[:, 0], vp[:, None, 3:]))
+    d = contacts.dashpots
+    u_bond = jnp.stack([
+        sum(d.frame[c, i] * dv[i] + d.ang[1, c, i] * vq[3 + i] - d.ang[0, c, i] * vp[3 + i] for i in range(3))
+        for c in range(d.frame.shape[0])
+    ])
     return u_face, u_wall, u_bond

@@ -22,9 +22,10 @@ __all__ = ["DashpotRows", "dashpot_rows"]
 
 @pytree_dataclass
 class DashpotRows:
-    """``frame [b, c, 3]`` (bond frame rows, c = 3 in case A, 1 in case B), ``ang
-    [b, 2, c, 3]`` (arm x e for p and q, the arms from the centroids to the seeds), ``rho``
-    and ``decay [b, c]`` (the row's update coefficients), ``mask [b]`` (intact bonds)."""
+    """Component-major like ``Contacts``: ``frame [c, 3, b]`` (bond frame rows, c = 3 in case
+    A, 1 in case B), ``ang [2, c, 3, b]`` (arm x e for p and q, the arms from the centroids to
+    the seeds), ``rho`` and ``decay [c, b]`` (the row's update coefficients), ``mask [b]``
+    (intact bonds)."""
 
     frame: jnp.ndarray
     ang: jnp.ndarray
@@ -60,9 +61,9 @@ def dashpot_rows(model, scene, frame, arm, eta, intact, inv_inertia) -> DashpotR
     a = model.dt * eta
     denominator = a * w_rr * mult + 1.0
     return DashpotRows(
-        frame=e,
-        ang=ang,
-        rho=model.jacobi_step * a / denominator,
-        decay=model.jacobi_step / denominator,
+        frame=jnp.transpose(e, (1, 2, 0)),
+        ang=jnp.transpose(ang, (1, 2, 3, 0)),
+        rho=(model.jacobi_step * a / denominator).T,
+        decay=(model.jacobi_step / denominator).T,
         mask=intact,
     )

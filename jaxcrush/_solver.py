@@ -66,22 +66,20 @@ def project_cone(x, mu):
 
 
 def _local_update(impulse, u, bias, active, rho, mu, frictional, compliance=None):
-    un = u[..., 0] + bias
+    """One projected step for ``impulse`` and ``u`` ``[m, ...]`` (component-major)."""
+    un = u[0] + bias
     if compliance is not None:
-        un = un + compliance * impulse[..., 0]
+        un = un + compliance * impulse[0]
     if frictional:
-        ut, us = u[..., 1], u[..., 2]
-        slip, _ = _norm2(ut, us)
-        parts = _cone(impulse[..., 0] - rho * (un + mu * slip), impulse[..., 1] - rho * ut,
-                      impulse[..., 2] - rho * us, mu)
-        return jnp.stack([jnp.where(active, c, 0.0) for c in parts], axis=-1)
-    new = jnp.maximum(impulse[..., 0] - rho * un, 0.0)[..., None]
-    return jnp.where(active[..., None], new, 0.0)
+        slip, _ = _norm2(u[1], u[2])
+        parts = _cone(impulse[0] - rho * (un + mu * slip), impulse[1] - rho * u[1], impulse[2] - rho * u[2], mu)
+        return jnp.stack([jnp.where(active, c, 0.0) for c in parts])
+    return jnp.where(active, jnp.maximum(impulse[0] - rho * un, 0.0), 0.0)[None]
 
 
 def _dashpot_update(impulse, u, rows):
     new = impulse - rows.rho * u - rows.decay * impulse
-    return jnp.where(rows.mask[:, None], new, 0.0)
+    return jnp.where(rows.mask, new, 0.0)
 
 
 def solve_contacts(model, contacts, params, scene, v_free, w_free, inv_inertia, start, dt):
@@ -90,8 +88,8 @@ def solve_contacts(model, contacts, params, scene, v_free, w_free, inv_inertia, 
     Args:
         v_free, w_free: ``[n, 3]`` velocities without contact impulses.
         inv_inertia: ``[n, 3, 3]`` world-frame inverse inertia.
-        start: the starting impulses (the warm start), a tuple ``(face [b, k, m], wall [w, m])``
-            with ``bond [b, c]`` third when ``contacts`` has dashpot rows (``_dashpots``:
+        start: the starting impulses (the warm start), a tuple ``(face [m, b, k], wall [m, w])``
+            with ``bond [c, b]`` third when ``contacts`` has dashpot rows (``_dashpots``:
             unconstrained rows, updated like the others and never projected).
 
     Returns:
@@ -111,11 +109,10 @@ def solve_contacts(model, contacts, params, scene, v_free, w_free, inv_inertia, 
         face_bias, wall_bias = bias(contacts.face_gap), bias(contacts.wall_gap)
     else:
         uf_free, uw_free = relative_velocities(model, contacts, v6_free)[:2]
-        face_active = contacts.face_mask & (contacts.face_gap + theta_dt * uf_free[..., 0] <= 0)
-        wall_active = contacts.wall_mask & (contacts.wall_gap + theta_dt * uw_free[:, 0] <= 0)
+        face_active = contacts.face_mask & (contacts.face_gap + theta_dt * uf_free[0] <= 0)
+        wall_active = contacts.wall_mask & (contacts.wall_gap + theta_dt * uw_free[0] <= 0)
         face_bias, wall_bias = 0.0, 0.0
-    start = (jnp.where(face_active[..., None], start[0], 0.0),
-             jnp.where(wall_active[..., None], start[1], 0.0)) + tuple(start[2:])
+    start = (jnp.where(face_active, start[0], 0.0), jnp.where(wall_active, start[1], 0.0)) + tuple(start[2:])
     tol = scene.solver.tol
     tiny = jnp.finfo(v_free.dtype).tiny
 
@@ -153,7 +150,7 @@ def solve_contacts(model, contacts, params, scene, v_free, w_free, inv_inertia, 
             beta = (t - 1.0) / t_next
 
             def extrapolate(n, p, y):
-                turn = vec.sum_axis((y - n) * (n - p), axis=-1)[..., None] > 0
+                turn = vec.sum_axis((y - n) * (n - p), axis=0) > 0
                 return n + jnp.where(turn, 0.0, beta) * (n - p)
 
             y = tuple(extrapolate(n, p, y) for n, p, y in zip(new, state["p"], state["y"]))

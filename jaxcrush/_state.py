@@ -26,10 +26,11 @@ class State:
         velocity: ``[n, 3]``; ``angular_velocity``: ``[n, 3]`` (world frame).
         bond_intact: ``[b]`` bool; ``bond_break_step``: ``[b]`` int32, -1 while intact;
         ``bond_break_mode``: ``[b]`` int32 (0 tension, 1 shear t, 2 shear s; -1 intact).
-        face_impulse: ``[b, k, m]`` last step's impulses at the face points (m = 1 normal, or
-            3 = n, t, s with cell friction): the warm start.
-        wall_impulse: ``[w, m]`` likewise at the wall points.
-        bond_impulse: ``[b, c]`` last step's implicit dashpot impulses (c = 3 in case A, 1 in
+        face_impulse: ``[m, b, k]`` last step's impulses at the face points (m = 1 normal, or
+            3 = n, t, s with cell friction; component-major like ``_contacts.Contacts``): the
+            warm start.
+        wall_impulse: ``[m, w]`` likewise at the wall points.
+        bond_impulse: ``[c, b]`` last step's implicit dashpot impulses (c = 3 in case A, 1 in
             case B; c = 0 with explicit dashpots).
         step: int32 number of steps taken.
         work: external work done on the grain (by the walls, and gravity if any).
@@ -73,9 +74,9 @@ def initial_state(model, scene) -> State:
         bond_intact=jnp.asarray(model.bond_mask, bool),
         bond_break_step=jnp.full((b,), -1, jnp.int32),
         bond_break_mode=jnp.full((b,), -1, jnp.int32),
-        face_impulse=jnp.zeros((b, k, mf), dtype),
-        wall_impulse=jnp.zeros((w, mw), dtype),
-        bond_impulse=jnp.zeros((b, mb), dtype),
+        face_impulse=jnp.zeros((mf, b, k), dtype),
+        wall_impulse=jnp.zeros((mw, w), dtype),
+        bond_impulse=jnp.zeros((mb, b), dtype),
         step=jnp.zeros((), jnp.int32),
         work=zero,
         dissipated=zero,

@@ -100,15 +100,15 @@ def step(scene, model, params, state: State):
     u1 = relative_velocities(model, contacts, jnp.concatenate([v_new, w_new], axis=1))
     contact_loss = -0.5 * sum(jnp.sum(p * (a + b)) for p, a, b in zip(impulses, u0, u1))
     uf1, uw1 = u1[:2]
-    work = jnp.sum(pw[:, 0] * contacts.wall_speed)
+    work = jnp.sum(pw[0] * contacts.wall_speed)
     if scene.gravity is not None:
         g = jnp.asarray(scene.gravity, v.dtype)
         work = work + 0.5 * dt * jnp.sum(model.mass * vec.dot(v + v_new, g))
-    jw = vec.combine(pw, contacts.wall_frame)
+    jw = jnp.stack([vec.sum_axis(pw * contacts.wall_frame[:, i], axis=0) for i in range(3)], axis=1)  # [w, 3]
     wall_impulse = jnp.zeros((n_walls, 3), jw.dtype).at[model.wall_index].add(jw)
     end_gap = jnp.concatenate([
-        jnp.where(model.face_mask, contacts.face_gap + theta * dt * uf1[..., 0], jnp.inf).ravel(),
-        jnp.where(model.wall_mask, contacts.wall_gap + theta * dt * uw1[:, 0], jnp.inf),
+        jnp.where(model.face_mask, contacts.face_gap + theta * dt * uf1[0], jnp.inf).ravel(),
+        jnp.where(model.wall_mask, contacts.wall_gap + theta * dt * uw1[0], jnp.inf),
     ])
     penetration = jnp.maximum(-jnp.min(end_gap, initial=jnp.inf), 0.0)
 

@@ -67,7 +67,7 @@ def test_stack_under_gravity_carries_the_weight_above():
     dt = float(model.dt)
     weight = 1.0 / 3.0  # the grain's mass is 1
     np.testing.assert_allclose(np.asarray(info.wall_impulse)[-1, 0], [0.0, 3 * weight * dt, 0.0], atol=1e-15)
-    face = np.asarray(state.face_impulse)[..., 0].sum(axis=1)  # per face, summed over its points
+    face = np.asarray(state.face_impulse)[0].sum(axis=1)  # per face, summed over its points
     order = np.argsort(tess.face_centroid[:, 1])
     np.testing.assert_allclose(face[order], [2 * weight * dt, weight * dt], rtol=1e-9)
     np.testing.assert_allclose(np.asarray(state.velocity), 0.0, atol=1e-12)
