@@ -92,7 +92,9 @@ def crack_statistics(tess, res):
     graph = coo_matrix((np.ones(len(p)), (p, q)), shape=(tess.n_cells,) * 2)
     _, label = connected_components(graph, directed=False)
     mass = np.bincount(label, weights=tess.volume) / tess.volume.sum()
-    return broken.sum(), near, under, np.sort(mass)[::-1]
+    order = np.argsort(mass)[::-1]
+    side = [np.average(tess.centroid[label == k, 0], weights=tess.volume[label == k]) for k in order[:2]]
+    return broken.sum(), near, under, mass[order], side
 
 
 @pytest.mark.slow
@@ -107,12 +109,15 @@ def test_diametral_failure_pattern_n1000():
     assert res.broken_count[: peak // 3].sum() == 0
     after = res.top_displacement > 1.5 * res.delta_crit
     assert force[after].max() < 0.9 * res.fmax
-    n_broken, near, under, mass = crack_statistics(tess, res)
+    n_broken, near, under, mass, side = crack_statistics(tess, res)
     assert n_broken > 10
     assert near > 0.7, f"only {near:.0%} of the bonds broken at the peak lie near x = 0"
     assert under < 0.5, f"{under:.0%} of the bonds broken at the peak lie under the walls"
-    # Split: two main fragments by 2.5 delta_crit.
-    assert mass[1] > 0.3 and mass[0] < 0.7, mass[:3]
+    # Split by 2.5 delta_crit: two main fragments, one each side of x = 0 (secondary cracks,
+    # e.g. a wedge under a wall, may chip off smaller pieces; which ones depends on the last
+    # bits of the arithmetic after the peak).
+    assert mass[1] > 0.2 and mass[0] + mass[1] > 0.7, mass[:4]
+    assert side[0] * side[1] < 0, side
 
 
 def test_vmap_over_padded_tessellations_equals_single_runs():
