@@ -172,18 +172,24 @@ def _damage_zone(study):
             "above 5000 is not checked here)"), _verdict(0.15 <= w <= 0.45)
 
 
+def _four_walls(r):
+    """``(peak, top [T], bottom [T], lateral [T])`` of a 4-contact run: the record of its
+    (first) peak and the normal forces, lateral = the larger of the two."""
+    f = r.wall_normal_force
+    peak = int(np.searchsorted(r.top_displacement, r.delta_crit))
+    lateral = np.maximum(f[:, r.wall_names.index("right")], f[:, r.wall_names.index("left")])
+    return peak, f[:, r.wall_names.index("top")], f[:, r.wall_names.index("bottom")], lateral
+
+
 def _four_unshifted(study):
     runs = study.select(kind="four", shift=0.0)
     if not runs:
         return "no 4-contact run", "not run"
     ok, text = True, []
     for r in runs:
-        peak = int(np.argmax(r.wall_normal_force[:, 0]))
-        f = r.wall_normal_force[peak]
-        lateral = max(f[r.wall_names.index("right")], f[r.wall_names.index("left")])
-        bottom = f[r.wall_names.index("bottom")]
-        ok &= r.pattern != "diametral" and lateral > bottom
-        text.append(f"{r.pattern}, lateral {lateral:.3g} vs bottom {bottom:.3g}")
+        peak, _, bottom, lateral = _four_walls(r)
+        ok &= r.pattern != "diametral" and lateral[peak] > bottom[peak]
+        text.append(f"{r.pattern}, lateral {lateral[peak]:.3g} vs bottom {bottom[peak]:.3g}")
     return "; ".join(text) + " (rule: not diametral, lateral > bottom at the peak)", _verdict(ok)
 
 
@@ -193,10 +199,7 @@ def _four_shifted(study):
         return "no shifted 4-contact run", "not run"
     ok, text = True, []
     for r in runs:
-        f = r.wall_normal_force
-        peak = int(np.argmax(f[:, 0]))
-        top, bottom = f[:, 0], f[:, r.wall_names.index("bottom")]
-        lateral = np.maximum(f[:, r.wall_names.index("right")], f[:, r.wall_names.index("left")])
+        peak, top, bottom, lateral = _four_walls(r)
         free = (lateral == 0) & (top > 0.2 * r.fmax)
         equal = bool(free.any()) and float(np.max(np.abs(top[free] - bottom[free]) / top[free])) < 0.05
         ok &= r.pattern == "diametral" and bottom[peak] > lateral[peak] and equal
