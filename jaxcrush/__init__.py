@@ -11,6 +11,7 @@ _jax.config.update("jax_enable_x64", True)
 from ._analysis import (Fragments, classify_pattern, crack_surface, damage_zone_width, fragments,
                         percolation)
 from ._domain import Box, Polytope, Prism
+from ._ensemble import Member, simulate_ensemble
 from ._params import Params
 from ._scene import Scene, Solver, Wall
 from ._seeds import random_seeds
@@ -23,6 +24,7 @@ __version__ = "0.1.0"
 __all__ = [
     "Box",
     "Fragments",
+    "Member",
     "classify_pattern",
     "crack_surface",
     "damage_zone_width",
@@ -38,6 +40,7 @@ __all__ = [
     "Tessellation",
     "Wall",
     "simulate",
+    "simulate_ensemble",
     "random_seeds",
     "tessellate",
     "tessellate_cylinder",

@@ -15,7 +15,7 @@ from ._records import RECORD_FIELDS, run_records
 from ._state import BAD_NAMES, initial_state
 from ._timestep import jacobi_lambda_max, stability_limit
 
-__all__ = ["Result", "simulate", "prepare", "prepare_host"]
+__all__ = ["Result", "simulate", "prepare", "prepare_host", "RunTracker"]
 
 
 @dataclasses.dataclass
@@ -121,8 +121,33 @@ def prepare_host(tessellation, scene, params=None, *, dt=None, dt_safety: float 
     return host, params, info
 
 
-def _cast_params(params, dtype):
+def cast_params(params, dtype):
     return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), params)
+
+
+def check_run_control(max_displacement, stop_after_peak, record_interval, records_per_chunk):
+    """Raise ``ValueError`` for run-control values out of range (before any work)."""
+    if not (np.isfinite(max_displacement) and max_displacement > 0):
+        raise ValueError(f"max_displacement must be a finite number > 0, got {max_displacement!r}")
+    if stop_after_peak is not None and not (0 < stop_after_peak < 1):
+        raise ValueError(f"stop_after_peak must lie in (0, 1) or be None, got {stop_after_peak!r}")
+    if not (np.isfinite(record_interval) and record_interval > 0):
+        raise ValueError(f"record_interval must be a finite number > 0, got {record_interval!r}")
+    if not (isinstance(records_per_chunk, int) and records_per_chunk >= 1):
+        raise ValueError(f"records_per_chunk must be an integer >= 1, got {records_per_chunk!r}")
+
+
+def check_loading(scene) -> int:
+    """The index of the scene's loading (first moving) wall; refuses a scene without one."""
+    for i, wall in enumerate(scene.walls):
+        if wall.moving:
+            return i
+    raise ValueError("simulate needs a moving wall to load the grain; the scene has none")
+
+
+def steps_per_record(record_interval: float, velocity: float, dt: float) -> int:
+    """Steps between records: the loading wall travels ``record_interval`` (at least 1 step)."""
+    return max(1, int(round(record_interval / (velocity * dt))))
 
 
 def simulate(tessellation, scene, params=None, *, dt=None, dt_safety: float = 0.9, force_dt: bool = False,
@@ -143,87 +168,99 @@ def simulate(tessellation, scene, params=None, *, dt=None, dt_safety: float = 0.
         max_steps: optional cap on the number of steps.
         progress: show a progress bar.
     """
-    if not (np.isfinite(max_displacement) and max_displacement > 0):
-        raise ValueError(f"max_displacement must be a finite number > 0, got {max_displacement!r}")
-    if stop_after_peak is not None and not (0 < stop_after_peak < 1):
-        raise ValueError(f"stop_after_peak must lie in (0, 1) or be None, got {stop_after_peak!r}")
-    if not (np.isfinite(record_interval) and record_interval > 0):
-        raise ValueError(f"record_interval must be a finite number > 0, got {record_interval!r}")
-    if not (isinstance(records_per_chunk, int) and records_per_chunk >= 1):
-        raise ValueError(f"records_per_chunk must be an integer >= 1, got {records_per_chunk!r}")
-    if not any(w.moving for w in scene.walls):
-        raise ValueError("simulate needs a moving wall to load the grain; the scene has none")
+    check_run_control(max_displacement, stop_after_peak, record_interval, records_per_chunk)
+    loading = check_loading(scene)
     model, params, info = prepare(tessellation, scene, params, dt=dt, dt_safety=dt_safety, force_dt=force_dt)
-    dtype = jnp.dtype(scene.dtype)
-    dev_params = _cast_params(params, dtype)
-    dt = info["dt"]
-    record_every = max(1, int(round(record_interval / (float(params.velocity) * dt))))
+    dev_params = cast_params(params, jnp.dtype(scene.dtype))
+    record_every = steps_per_record(record_interval, float(params.velocity), info["dt"])
     state = initial_state(model, scene)
-    loading = next(i for i, w in enumerate(scene.walls) if w.moving)
 
     t0 = _time.perf_counter()
     chunk = run_records.lower(scene, model, dev_params, state, records_per_chunk, record_every).compile()
     compile_time = _time.perf_counter() - t0
 
+    run = RunTracker(loading, max_displacement, stop_after_peak, max_steps)
     bar = _progress(progress, max_displacement)
-    chunks, status = [], "max displacement"
     t0 = _time.perf_counter()
-    while True:
+    while run.status is None:
         state, rec = chunk(model, dev_params, state)
         rec = jax.device_get(rec)
-        chunks.append(rec)
-        steps = int(state.step)
-        top = float(rec["top_displacement"][-1])
+        run.update(rec, int(state.step), int(state.bad_step), int(state.bad_quantity))
         if bar is not None:
-            bar.update(min(top, max_displacement) - bar.n)
-        if int(state.bad_step) >= 0:
-            status = (f"diverged: {BAD_NAMES[int(state.bad_quantity)]} not finite at step "
-                      f"{int(state.bad_step)}")
-            break
-        force = np.concatenate([c["wall_normal_force"][:, loading] for c in chunks])
-        broken = np.concatenate([c["broken_count"].sum(axis=1) for c in chunks])
-        stop = _stop_index(force, broken, stop_after_peak)
-        if stop is not None:
-            status = "force drop"
-            break
-        if top >= max_displacement:
-            break
-        if max_steps is not None and steps >= max_steps:
-            status = "max steps"
-            break
+            bar.update(min(run.top, max_displacement) - bar.n)
     wall_time = _time.perf_counter() - t0
     if bar is not None:
         bar.close()
-    records = {k: np.concatenate([c[k] for c in chunks]) for k in RECORD_FIELDS}
-    if status == "force drop":
-        records = {k: v[:stop + 1] for k, v in records.items()}
-    elif status == "max displacement":
-        keep = int(np.searchsorted(records["top_displacement"], max_displacement * (1 - 1e-9))) + 1
-        records = {k: v[:keep] for k, v in records.items()}
-    force = records["wall_normal_force"][:, loading]
-    peak = int(np.nanargmax(force)) if np.any(np.isfinite(force)) else 0
-    final = jax.device_get(state)
-    n_bonds = tessellation.n_faces
-    return Result(
-        **records,
-        wall_names=scene.wall_names,
-        fmax=float(force[peak]),
-        delta_crit=float(records["top_displacement"][peak]),
-        bond_break_step=np.asarray(final.bond_break_step)[:n_bonds],
-        bond_break_mode=np.asarray(final.bond_break_mode)[:n_bonds],
-        displacement=np.asarray(final.displacement, dtype=float),
-        rotation=rotation_vector(np.asarray(final.rotation, dtype=float)),
-        status=status,
-        steps=int(final.step),
-        dt=dt,
-        dt_limit=info["dt_limit"],
-        record_every=record_every,
-        wall_time=wall_time,
-        compile_time=compile_time,
-        scene=scene,
-        params=params,
-        state=final,
-    )
+    return run.result(tessellation, scene, params, jax.device_get(state), info, record_every,
+                      wall_time, compile_time)
+
+
+class RunTracker:
+    """Host-side bookkeeping of one run between chunks: its records and its stop criterion.
+
+    ``status`` stays None while the run goes on; ``update`` sets it to "force drop",
+    "max displacement", "max steps" or "diverged: ..." once a criterion is met.
+    """
+
+    def __init__(self, loading: int, max_displacement: float, stop_after_peak, max_steps):
+        self.loading = loading
+        self.max_displacement = max_displacement
+        self.stop_after_peak = stop_after_peak
+        self.max_steps = max_steps
+        self.chunks: list[dict] = []
+        self.status: str | None = None
+        self.stop: int | None = None
+        self.top = 0.0
+
+    def update(self, rec: dict, steps: int, bad_step: int, bad_quantity: int) -> None:
+        """Take one chunk's records (host arrays) and the state's step counters."""
+        self.chunks.append(rec)
+        self.top = float(rec["top_displacement"][-1])
+        if bad_step >= 0:
+            self.status = f"diverged: {BAD_NAMES[bad_quantity]} not finite at step {bad_step}"
+            return
+        force = np.concatenate([c["wall_normal_force"][:, self.loading] for c in self.chunks])
+        broken = np.concatenate([c["broken_count"].sum(axis=1) for c in self.chunks])
+        self.stop = _stop_index(force, broken, self.stop_after_peak)
+        if self.stop is not None:
+            self.status = "force drop"
+        elif self.top >= self.max_displacement:
+            self.status = "max displacement"
+        elif self.max_steps is not None and steps >= self.max_steps:
+            self.status = "max steps"
+
+    def result(self, tessellation, scene, params, final, info, record_every, wall_time, compile_time) -> Result:
+        """The ``Result`` from the records and the final (host) state ``final``, which may be
+        padded beyond the tessellation's cells and bonds."""
+        records = {k: np.concatenate([c[k] for c in self.chunks]) for k in RECORD_FIELDS}
+        if self.status == "force drop":
+            records = {k: v[:self.stop + 1] for k, v in records.items()}
+        elif self.status == "max displacement":
+            keep = int(np.searchsorted(records["top_displacement"], self.max_displacement * (1 - 1e-9))) + 1
+            records = {k: v[:keep] for k, v in records.items()}
+        force = records["wall_normal_force"][:, self.loading]
+        peak = int(np.nanargmax(force)) if np.any(np.isfinite(force)) else 0
+        n_cells, n_bonds = tessellation.n_cells, tessellation.n_faces
+        return Result(
+            **records,
+            wall_names=scene.wall_names,
+            fmax=float(force[peak]),
+            delta_crit=float(records["top_displacement"][peak]),
+            bond_break_step=np.asarray(final.bond_break_step)[:n_bonds],
+            bond_break_mode=np.asarray(final.bond_break_mode)[:n_bonds],
+            displacement=np.asarray(final.displacement, dtype=float)[:n_cells],
+            rotation=rotation_vector(np.asarray(final.rotation, dtype=float)[:n_cells]),
+            status=self.status,
+            steps=int(final.step),
+            dt=info["dt"],
+            dt_limit=info["dt_limit"],
+            record_every=record_every,
+            wall_time=wall_time,
+            compile_time=compile_time,
+            scene=scene,
+            params=params,
+            state=final,
+        )
 
 
 def _stop_index(force, broken, fraction):

@@ -1,0 +1,186 @@
+"""Ensembles: many (tessellation, scene, params) members in batches, vmapped over the members
+and sharded over the devices.
+
+Members are grouped by what their compiled step needs to share: the scene's model terms,
+solver and dtype (wall positions live in the model arrays, so scenes that differ only in
+their walls' normals or gaps, e.g. several contact angles, batch together) and the number
+of walls. A batch is padded to common capacities (``_model.pad_model``: padded cells have
+no interaction, padded bonds start broken, padded contact points carry no impulse) and runs
+with one time step, the smallest of its members' (``dt_safety`` x each member's stability
+limit), and one record interval in steps. A member's ``Result`` equals
+``simulate(member.tessellation, member.scene, member.params, dt=result.dt)`` (``benchmarks``
+and ``tests/test_ensemble.py`` measure how closely).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time as _time
+from collections.abc import Callable, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from ._model import capacities, pad_model, to_device
+from ._params import Params
+from ._records import run_records
+from ._scene import Scene, Wall
+from ._simulate import (Result, RunTracker, cast_params, check_loading, check_run_control, prepare_host,
+                        steps_per_record)
+from ._state import initial_state
+
+__all__ = ["Member", "simulate_ensemble", "batch_key"]
+
+
+@dataclasses.dataclass(frozen=True)
+class Member:
+    """One member of an ensemble.
+
+    Attributes:
+        tessellation: the grain.
+        scene: the loading (walls, model terms).
+        params: physical parameters (None: ``Params.for_case(scene.case)``).
+        label: free-form description (seed, alpha, ...) carried into the store.
+    """
+
+    tessellation: object
+    scene: Scene
+    params: Params | None = None
+    label: dict = dataclasses.field(default_factory=dict)
+
+
+def batch_key(scene: Scene) -> Scene:
+    """The scene as the compiled step sees it: walls reduced to their number (their geometry
+    is in the model), so that members that differ only in wall geometry share a program."""
+    return scene.replace(walls=tuple(Wall(f"wall{i}", (0.0, 0.0, 1.0)) for i in range(len(scene.walls))))
+
+
+def simulate_ensemble(members: Sequence[Member], *, batch_size: int | None = None, devices=None,
+                      dt=None, dt_safety: float = 0.9, max_displacement: float = 6e-3,
+                      stop_after_peak: float | None = 0.3, record_interval: float = 2e-5,
+                      records_per_chunk: int = 20, max_steps: int | None = None,
+                      on_result: Callable[[int, Result], None] | None = None,
+                      progress: bool = True) -> list[Result]:
+    """Run every member (the run control of ``simulate``) and return their results in order.
+
+    Args:
+        members: the members; all are validated before any runs.
+        batch_size: members vmapped together (default: one per device); rounded up to a
+            multiple of the number of devices, whose member axis is sharded over them.
+        devices: the devices to shard over (default ``jax.devices()``).
+        dt: one time step for every member (default: per batch, ``dt_safety`` x the smallest
+            stability limit of its members).
+        on_result: called as ``on_result(index, result)`` as soon as each member finishes
+            (for example to store it), in finishing order.
+        The other arguments are those of ``simulate``.
+    """
+    check_run_control(max_displacement, stop_after_peak, record_interval, records_per_chunk)
+    devices = list(jax.devices() if devices is None else devices)
+    if batch_size is None:
+        batch_size = len(devices)
+    if not (isinstance(batch_size, int) and batch_size >= 1):
+        raise ValueError(f"batch_size must be an integer >= 1, got {batch_size!r}")
+    batch_size = -(-batch_size // len(devices)) * len(devices)
+    members = list(members)
+    limits = []
+    for i, m in enumerate(members):
+        try:
+            check_loading(m.scene)
+            _, params, info = prepare_host(m.tessellation, m.scene, m.params, dt=dt, dt_safety=dt_safety)
+        except ValueError as err:
+            raise ValueError(f"ensemble member {i} ({m.label or 'no label'}): {err}") from None
+        members[i] = dataclasses.replace(m, params=params)
+        limits.append(info["dt_limit"])
+
+    groups: dict = {}
+    for i, m in enumerate(members):
+        groups.setdefault(batch_key(m.scene), []).append(i)
+    batches = [idx[j:j + batch_size] for idx in groups.values() for j in range(0, len(idx), batch_size)]
+
+    results: list[Result | None] = [None] * len(members)
+    bar = _progress(progress, len(members))
+    for batch in batches:
+        batch_dt = dt if dt is not None else dt_safety * min(limits[i] for i in batch)
+        done = _run_batch([members[i] for i in batch], devices, batch_dt, max_displacement,
+                          stop_after_peak, record_interval, records_per_chunk, max_steps)
+        for j, result in done:
+            results[batch[j]] = result
+            if on_result is not None:
+                on_result(batch[j], result)
+            if bar is not None:
+                bar.update(1)
+    if bar is not None:
+        bar.close()
+    return results
+
+
+def _run_batch(members, devices, dt, max_displacement, stop_after_peak, record_interval,
+               records_per_chunk, max_steps):
+    """Yield ``(position in batch, Result)`` as the members of one batch finish."""
+    scene = batch_key(members[0].scene)
+    hosts, infos = [], []
+    for m in members:
+        host, _, info = prepare_host(m.tessellation, m.scene, m.params, dt=dt, force_dt=True)
+        hosts.append(host)
+        infos.append(info)
+    # Fill the batch up to a multiple of the devices with copies of the last member (ignored).
+    fill = -len(members) % len(devices)
+    caps = {k: max(capacities(h)[k] for h in hosts) for k in capacities(hosts[0])}
+    padded = [pad_model(h, **caps) for h in hosts]
+    padded += [padded[-1]] * fill
+    params = [m.params for m in members] + [members[-1].params] * fill
+    dtype = jnp.dtype(scene.dtype)
+    model = to_device(jax.tree_util.tree_map(lambda *xs: np.stack(xs), *padded), dtype)
+    params = cast_params(_stack_params(params, [h.n_bonds for h in hosts] + [hosts[-1].n_bonds] * fill,
+                                       caps["n_bonds"]), dtype)
+    state = jax.vmap(lambda m: initial_state(m, scene))(model)
+    # Every array (records included) has the member axis first: shard it over the devices.
+    sharding = NamedSharding(Mesh(np.array(devices), ("member",)), PartitionSpec("member"))
+    model, params, state = jax.device_put((model, params, state), sharding)
+
+    velocity = max(float(np.max(m.params.velocity)) for m in members)
+    record_every = steps_per_record(record_interval, velocity, dt)
+    t0 = _time.perf_counter()
+    chunk = jax.jit(jax.vmap(lambda m, p, s: run_records(scene, m, p, s, records_per_chunk, record_every)),
+                    in_shardings=sharding, out_shardings=sharding)
+    chunk = chunk.lower(model, params, state).compile()
+    compile_time = _time.perf_counter() - t0
+
+    trackers = [RunTracker(check_loading(m.scene), max_displacement, stop_after_peak, max_steps)
+                for m in members]
+    t0 = _time.perf_counter()
+    while any(t.status is None for t in trackers):
+        state, rec = chunk(model, params, state)
+        rec, steps, bad_step, bad_quantity = jax.device_get((rec, state.step, state.bad_step, state.bad_quantity))
+        for j, t in enumerate(trackers):
+            if t.status is not None:
+                continue
+            t.update({k: v[j] for k, v in rec.items()}, int(steps[j]), int(bad_step[j]), int(bad_quantity[j]))
+            if t.status is not None:
+                final = jax.device_get(jax.tree_util.tree_map(lambda a, j=j: a[j], state))
+                m = members[j]
+                yield j, t.result(m.tessellation, m.scene, m.params, final, infos[j], record_every,
+                                  _time.perf_counter() - t0, compile_time)
+
+
+def _stack_params(params: list[Params], n_bonds: list[int], capacity: int) -> Params:
+    """Params of a batch on a leading member axis; per-bond fields padded to ``capacity``
+    (with 1, harmless on the broken padded bonds)."""
+    def stack(*values):
+        arrays = [np.asarray(v, dtype=float) for v in values]
+        if all(a.ndim == 0 for a in arrays):
+            return np.stack(arrays)
+        return np.stack([np.pad(np.broadcast_to(a, (n,)), (0, capacity - n), constant_values=1.0)
+                         for a, n in zip(arrays, n_bonds)])
+
+    return jax.tree_util.tree_map(stack, *params)
+
+
+def _progress(enabled, total):
+    if not enabled:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="member", desc="ensemble")

@@ -1,0 +1,36 @@
+"""Run a small ensemble and the single runs of its members; print their largest relative
+difference (a subprocess of tests/test_ensemble.py, which sets up the devices first)."""
+
+import json
+import sys
+
+import jax
+import numpy as np
+
+import jaxcrush as jc
+
+CONTROL = dict(max_displacement=1e-3, record_interval=1e-5, records_per_chunk=5, max_steps=100, progress=False)
+
+
+def members(n):
+    alphas = [0.0, 0.4, 0.8][:n]
+    return [jc.Member(jc.tessellate_cylinder(50 + 10 * i, seed=i), jc.Scene.three_contacts(a), label={"i": i})
+            for i, a in enumerate(alphas)]
+
+
+def max_difference(results, ms):
+    worst = 0.0
+    for r, m in zip(results, ms):
+        s = jc.simulate(m.tessellation, m.scene, dt=r.dt, **CONTROL)
+        for a, b in ((r.wall_normal_force, s.wall_normal_force), (r.kinetic_energy, s.kinetic_energy),
+                     (r.displacement, s.displacement)):
+            worst = max(worst, float(np.max(np.abs(a - b)) / np.max(np.abs(b))))
+    return worst
+
+
+if __name__ == "__main__":
+    jax.config.update("jax_num_cpu_devices", int(sys.argv[1]))
+    ms = members(3)
+    results = jc.simulate_ensemble(ms, batch_size=int(sys.argv[2]), **CONTROL)
+    print(json.dumps({"devices": len(jax.devices()), "difference": max_difference(results, ms),
+                      "statuses": [r.status for r in results]}))

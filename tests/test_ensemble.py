@@ -1,0 +1,56 @@
+"""Ensembles: members batched, padded, vmapped and sharded equal their single runs."""
+
+import json
+import pathlib
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import jaxcrush as jc
+from jaxcrush._ensemble import batch_key
+
+WORKER = pathlib.Path(__file__).with_name("_ensemble_worker.py")
+sys.path.insert(0, str(WORKER.parent))
+from _ensemble_worker import CONTROL, max_difference, members  # noqa: E402
+
+
+def test_members_equal_their_single_runs():
+    # Three tessellations of different sizes (padded to common capacities) and three
+    # contact angles (one program: the walls live in the model), vmapped together.
+    ms = members(3)
+    results = jc.simulate_ensemble(ms, batch_size=3, **CONTROL)
+    assert len({batch_key(m.scene) for m in ms}) == 1
+    assert len({r.dt for r in results}) == 1 and all(r.steps >= 100 for r in results)
+    # XLA compiles the batched, padded program differently from the single one (fusion,
+    # multiply-add contraction): the solver's impulses differ in the last bit from the first
+    # iteration, and the redundant rigid contact network amplifies that: 0.3-5e-12 after
+    # 100 steps here, ~1e-5 on Fmax after 2000 (benchmarks/RESULTS.md, ensembles).
+    assert max_difference(results, ms) < 1e-11
+
+
+def test_sharded_over_two_host_devices_equals_single_runs():
+    out = subprocess.run([sys.executable, str(WORKER), "2", "2"], capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    report = json.loads(out.stdout.strip().splitlines()[-1])
+    assert report["devices"] == 2 and report["statuses"] == ["max steps"] * 3
+    assert report["difference"] < 1e-11
+
+
+def test_results_come_back_in_order_and_as_they_finish():
+    ms = members(2)
+    seen = []
+    results = jc.simulate_ensemble(ms, batch_size=1, on_result=lambda i, r: seen.append((i, r.fmax)), **CONTROL)
+    assert sorted(seen) == [(0, results[0].fmax), (1, results[1].fmax)]
+    # Members of different sizes batched one by one keep their own dt.
+    assert results[0].dt != results[1].dt
+
+
+def test_bad_member_is_refused_before_any_run():
+    ms = members(2)
+    bad = jc.Member(ms[1].tessellation, ms[1].scene, jc.Params(sigma_n=-1.0), label={"i": 7})
+    with pytest.raises(ValueError, match=r"member 1 \(\{'i': 7\}\): Params.sigma_n must be finite and > 0"):
+        jc.simulate_ensemble([ms[0], bad], **CONTROL)
+    with pytest.raises(ValueError, match="batch_size must be an integer >= 1, got 0"):
+        jc.simulate_ensemble(ms, batch_size=0, **CONTROL)
