@@ -9,6 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._checkpoint import fingerprint, load_checkpoint, save_checkpoint
 from ._model import build_model, to_device
 from ._params import Params
 from ._records import RECORD_FIELDS, run_records
@@ -36,7 +37,7 @@ class Result:
         fmax, delta_crit: peak of the loading wall's force and the top displacement there.
         bond_break_step, bond_break_mode: ``[n_bonds]`` (-1 while intact).
         displacement: ``[n_cells, 3]``; rotation: ``[n_cells, 3]`` rotation vectors, at the end.
-        status: "max displacement", "force drop", "max steps" or "diverged: ...".
+        status: "max displacement", "force drop", "max steps", "interrupted" or "diverged: ...".
         steps, dt, dt_limit, record_every, wall_time (s, without compile), compile_time (s).
     """
 
@@ -153,8 +154,11 @@ def steps_per_record(record_interval: float, velocity: float, dt: float) -> int:
 def simulate(tessellation, scene, params=None, *, dt=None, dt_safety: float = 0.9, force_dt: bool = False,
              max_displacement: float = 6e-3, stop_after_peak: float | None = 0.3,
              record_interval: float = 2e-5, records_per_chunk: int = 20, max_steps: int | None = None,
-             progress: bool = True) -> Result:
+             progress: bool = True, checkpoint=None, checkpoint_every: int = 10) -> Result:
     """Run one loading test of ``tessellation`` under ``scene`` until a stop criterion.
+
+    Ctrl-C (``KeyboardInterrupt``) between or during chunks ends the run cleanly: the result
+    of the chunks done, with status "interrupted" (and a checkpoint, if enabled).
 
     Args:
         params: physical parameters (default: ``Params.for_case(scene.case)``).
@@ -167,8 +171,13 @@ def simulate(tessellation, scene, params=None, *, dt=None, dt_safety: float = 0.
         records_per_chunk: records per jitted chunk (the host checks progress between chunks).
         max_steps: optional cap on the number of steps.
         progress: show a progress bar.
+        checkpoint: a file path: the state and records are saved there every
+            ``checkpoint_every`` chunks (and on Ctrl-C), and a run whose checkpoint exists
+            resumes from it (to the result of an uninterrupted run). The file is left in place.
     """
     check_run_control(max_displacement, stop_after_peak, record_interval, records_per_chunk)
+    if not (isinstance(checkpoint_every, int) and checkpoint_every >= 1):
+        raise ValueError(f"checkpoint_every must be an integer >= 1, got {checkpoint_every!r}")
     loading = check_loading(scene)
     model, params, info = prepare(tessellation, scene, params, dt=dt, dt_safety=dt_safety, force_dt=force_dt)
     dev_params = cast_params(params, jnp.dtype(scene.dtype))
@@ -180,14 +189,31 @@ def simulate(tessellation, scene, params=None, *, dt=None, dt_safety: float = 0.
     compile_time = _time.perf_counter() - t0
 
     run = RunTracker(loading, max_displacement, stop_after_peak, max_steps)
+    key = None
+    if checkpoint is not None:
+        key = fingerprint(tessellation, scene, params, info["dt"], record_every, records_per_chunk)
+        saved = load_checkpoint(checkpoint, key, state)
+        if saved is not None:
+            state, records = saved
+            run.update(records, int(state.step), int(state.bad_step), int(state.bad_quantity))
     bar = _progress(progress, max_displacement)
     t0 = _time.perf_counter()
-    while run.status is None:
-        state, rec = chunk(model, dev_params, state)
-        rec = jax.device_get(rec)
-        run.update(rec, int(state.step), int(state.bad_step), int(state.bad_quantity))
-        if bar is not None:
-            bar.update(min(run.top, max_displacement) - bar.n)
+    try:
+        while run.status is None:
+            new_state, rec = chunk(model, dev_params, state)
+            rec = jax.device_get(rec)
+            state = new_state
+            run.update(rec, int(state.step), int(state.bad_step), int(state.bad_quantity))
+            if key is not None and run.status is None and len(run.chunks) % checkpoint_every == 0:
+                save_checkpoint(checkpoint, key, jax.device_get(state), run.chunks)
+            if bar is not None:
+                bar.update(min(run.top, max_displacement) - bar.n)
+    except KeyboardInterrupt:
+        if not run.chunks:
+            raise
+        run.status = "interrupted"
+        if key is not None and run.chunks:
+            save_checkpoint(checkpoint, key, jax.device_get(state), run.chunks)
     wall_time = _time.perf_counter() - t0
     if bar is not None:
         bar.close()

@@ -1,0 +1,140 @@
+"""The HDF5 store and checkpoints: round trip, atomic writes under failures and SIGKILL,
+clear errors for foreign or corrupt files, a killed run resumed to the uninterrupted result."""
+
+import pathlib
+import signal
+import subprocess
+import sys
+import time
+
+import h5py
+import numpy as np
+import pytest
+
+import jaxcrush as jc
+from jaxcrush import _store
+from jaxcrush._store import FORMAT_VERSION, read_store, write_members
+
+WORKER = pathlib.Path(__file__).with_name("_store_worker.py")
+sys.path.insert(0, str(WORKER.parent))
+from _store_worker import small_run  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def stored():
+    tess, res = small_run()
+    return tess, res, jc.Member(tess, jc.Scene.diametral("A"), label={"seed": 3, "alpha": 0.0})
+
+
+def test_round_trip(tmp_path, stored):
+    tess, res, member = stored
+    path = tmp_path / "r.h5"
+    write_members(path, [("a", member, res)], config={"cells": 40})
+    write_members(path, [("b", member, res)])
+    attrs, members = read_store(path)
+    assert attrs["config"] == {"cells": 40} and attrs["jaxcrush_version"] == jc.__version__
+    assert sorted(members) == ["a", "b"]
+    m = members["a"]
+    assert m.label == {"seed": 3, "alpha": 0.0} and m.scene == res.scene and m.params == res.params
+    assert m.wall_names == res.wall_names and m.scalars["fmax"] == res.fmax and m.scalars["status"] == res.status
+    for key, value in m.series.items():
+        np.testing.assert_array_equal(value, getattr(res, key))
+    np.testing.assert_array_equal(m.final["bond_break_step"], res.bond_break_step)
+    np.testing.assert_array_equal(m.final["rotation"], res.rotation)
+    np.testing.assert_allclose(m.tessellation().volume, tess.volume, rtol=1e-12)
+    assert m.fragment_mass.sum() == pytest.approx(1.0)
+
+
+def test_failing_write_keeps_the_file(tmp_path, stored, monkeypatch):
+    _, res, member = stored
+    path = tmp_path / "r.h5"
+    write_members(path, [("a", member, res)])
+    before = path.read_bytes()
+    calls = []
+
+    def failing(g, m, r):
+        calls.append(1)
+        if len(calls) == 2:
+            raise RuntimeError("disk full")
+        return original(g, m, r)
+
+    original = _store._write_member
+    monkeypatch.setattr(_store, "_write_member", failing)
+    with pytest.raises(RuntimeError, match="disk full"):
+        write_members(path, [("b", member, res), ("c", member, res)])
+    assert path.read_bytes() == before and list(tmp_path.iterdir()) == [path]
+    with pytest.raises(ValueError, match="member 'a' is already stored"):
+        write_members(path, [("a", member, res)])
+    assert sorted(read_store(path)[1]) == ["a"]
+
+
+def test_sigkill_never_leaves_a_half_written_member(tmp_path):
+    path = tmp_path / "r.h5"
+    proc = subprocess.Popen([sys.executable, str(WORKER), "writer", str(path)])
+    try:
+        deadline = time.time() + 300
+        while time.time() < deadline and (not path.exists() or len(read_store(path, members=False)[1]) < 5):
+            time.sleep(0.05)
+        time.sleep(0.137)  # mid-write, most likely
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=60)
+    finally:
+        proc.kill()
+    _, members = read_store(path)
+    assert len(members) >= 5
+    for m in members.values():
+        assert len(m.series["time"]) == len(m.series["wall_normal_force"]) > 0
+        assert m.final["bond_break_step"].shape == m.final["bond_break_mode"].shape
+        assert m.final["displacement"].shape == m.seeds.shape == (40, 3)
+
+
+def test_foreign_corrupt_and_newer_files_are_refused(tmp_path, stored):
+    _, res, member = stored
+    foreign = tmp_path / "foreign.h5"
+    with h5py.File(foreign, "w") as f:
+        f["x"] = 1
+    with pytest.raises(ValueError, match="not a jaxcrush results file"):
+        read_store(foreign)
+    with pytest.raises(ValueError, match="not a jaxcrush results file"):
+        write_members(foreign, [("a", member, res)])
+    corrupt = tmp_path / "corrupt.h5"
+    good = tmp_path / "good.h5"
+    write_members(good, [("a", member, res)])
+    data = bytearray(good.read_bytes())
+    corrupt.write_bytes(bytes(data[: len(data) // 3]))
+    with pytest.raises(ValueError, match="unreadable or corrupt results file"):
+        read_store(corrupt)
+    with h5py.File(good, "a") as f:
+        f.attrs["format_version"] = FORMAT_VERSION + 1
+    with pytest.raises(ValueError, match=f"format version {FORMAT_VERSION + 1}.*reads version {FORMAT_VERSION}"):
+        read_store(good)
+    with pytest.raises(ValueError, match="no such results file"):
+        read_store(tmp_path / "missing.h5")
+
+
+def test_killed_run_resumes_to_the_uninterrupted_result(tmp_path):
+    ckpt = tmp_path / "run.ckpt.h5"
+    proc = subprocess.Popen([sys.executable, str(WORKER), "run", str(ckpt)])
+    try:
+        deadline = time.time() + 300
+        while time.time() < deadline and not ckpt.exists() and proc.poll() is None:
+            time.sleep(0.05)
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=60)
+    finally:
+        proc.kill()
+    assert ckpt.exists()
+    with h5py.File(ckpt) as f:
+        saved_step = int(f["state/step"][()])
+    _, whole = small_run()
+    assert 0 < saved_step < whole.steps
+    _, resumed = small_run(checkpoint=ckpt, checkpoint_every=1)
+    assert resumed.steps == whole.steps and resumed.status == whole.status
+    np.testing.assert_array_equal(resumed.wall_normal_force, whole.wall_normal_force)
+    np.testing.assert_array_equal(resumed.displacement, whole.displacement)
+    np.testing.assert_array_equal(resumed.bond_break_step, whole.bond_break_step)
+    # A checkpoint is refused for another run.
+    tess = jc.tessellate_cylinder(40, seed=4)
+    with pytest.raises(ValueError, match="belongs to another run"):
+        jc.simulate(tess, jc.Scene.diametral("A"), checkpoint=ckpt, progress=False)
