@@ -11,34 +11,40 @@ import numpy as np
 
 from ._analysis import classify_pattern, crack_surface, damage_zone_width, fragments, percolation
 from ._export import cells_mesh, write_vtu
-from ._plot import plot_force_displacement
+from ._plot import plot_broken_bonds, plot_force_displacement
 from ._scene import Scene
 from ._simulate import simulate
+from ._store import write_members
 from ._tessellation import tessellate_cylinder
 
 DEFAULT_CELLS = 300
 
 
 def _cmd_run(args) -> int:
+    from ._ensemble import Member
+    from ._store import atomic_write
+
     scene = Scene.diametral(args.case, dtype=args.dtype)
     out = pathlib.Path(args.out)
     t0 = time.perf_counter()
     tess = tessellate_cylinder(args.cells, seed=args.seed)
     print(f"tessellated the grain (prism d=1, t=0.5, 290 sides, N={tess.n_cells}, "
           f"{tess.n_faces} bonds) in {time.perf_counter() - t0:.2f} s")
-    res = simulate(tess, scene, max_displacement=args.max_displacement, progress=not args.quiet)
     out.mkdir(parents=True, exist_ok=True)
+    checkpoint = out / "run.ckpt.h5"
+    res = simulate(tess, scene, max_displacement=args.max_displacement, progress=not args.quiet,
+                   checkpoint=checkpoint)
     print(f"diametral test, case {args.case}: {res.status} after {res.steps} steps "
           f"(dt = {res.dt:.3g}, {res.wall_time:.1f} s + {res.compile_time:.1f} s compile)")
     print(f"  Fmax = {res.fmax:.5g} k* d^2 at delta_crit = {res.delta_crit:.4g} d; "
           f"{int(res.broken_count[-1].sum())} bonds broken at the end")
-    columns = np.column_stack([res.top_displacement, res.wall_normal_force, res.wall_tangential_force,
-                               res.broken_count])
-    header = ",".join(["top_displacement"] + [f"{w}_normal_force" for w in res.wall_names]
-                      + [f"{w}_tangential_force" for w in res.wall_names]
-                      + ["broken_tension", "broken_shear_t", "broken_shear_s"])
-    np.savetxt(out / "curve.csv", columns, delimiter=",", header=header, comments="")
-    plot_force_displacement(res, out / "force_displacement.png")
+    member = Member(tess, scene, label={"cells": args.cells, "seed": args.seed, "case": args.case})
+    config = {"command": "run", "cells": args.cells, "seed": args.seed, "case": args.case, "dtype": args.dtype,
+              "max_displacement": args.max_displacement}
+    atomic_write(out / "results.h5", lambda tmp: write_members(tmp, [("m00000", member, res)], config=config))
+    if res.status != "interrupted":
+        checkpoint.unlink(missing_ok=True)
+    _write_member_outputs(tess, res, out)
     broken = res.bond_break_step >= 0
     frags = fragments(tess, ~broken)
     _, percolated = percolation(tess, res.bond_break_step, res.record_every, res.top_displacement)
@@ -46,12 +52,115 @@ def _cmd_run(args) -> int:
           f"percolation at {percolated:.4g} d ({percolated / res.delta_crit:.2f} delta_crit); "
           f"pattern: {classify_pattern(tess, broken, None)}; "
           f"damage zone width {damage_zone_width(tess, broken):.3g} d")
+    print(f"wrote {out}/results.h5, curve.csv, force_displacement.png, broken_bonds.png, cells.vtu (final "
+          "state), crack.vtu (broken faces)")
+    return 130 if res.status == "interrupted" else 0
+
+
+def _write_member_outputs(tess, res, out: pathlib.Path, prefix: str = "") -> None:
+    """curve.csv, the two figures and the final state's VTU files of one run."""
+    columns = np.column_stack([res.top_displacement, res.wall_normal_force, res.wall_tangential_force,
+                               res.broken_count])
+    header = ",".join(["top_displacement"] + [f"{w}_normal_force" for w in res.wall_names]
+                      + [f"{w}_tangential_force" for w in res.wall_names]
+                      + ["broken_tension", "broken_shear_t", "broken_shear_s"])
+    np.savetxt(out / f"{prefix}curve.csv", columns, delimiter=",", header=header, comments="")
+    plot_force_displacement(res, out / f"{prefix}force_displacement.png")
+    plot_broken_bonds(tess, res, out / f"{prefix}broken_bonds.png")
+    frags = fragments(tess, res.bond_break_step < 0)
     rotation = _rotation_matrices(res.rotation)
-    write_vtu(out / "cells.vtu", cells_mesh(tess, res.displacement, rotation,
-                                            cell_data={"displacement": res.displacement,
-                                                       "fragment": frags.label}))
-    write_vtu(out / "crack.vtu", crack_surface(tess, res.bond_break_step, res.bond_break_mode, res.dt))
-    print(f"wrote {out}/curve.csv, force_displacement.png, cells.vtu (final state), crack.vtu (broken faces)")
+    write_vtu(out / f"{prefix}cells.vtu", cells_mesh(tess, res.displacement, rotation,
+                                                     cell_data={"displacement": res.displacement,
+                                                                "fragment": frags.label}))
+    write_vtu(out / f"{prefix}crack.vtu", crack_surface(tess, res.bond_break_step, res.bond_break_mode, res.dt))
+
+
+def _cmd_sweep(args) -> int:
+    from ._sweep import load_toml, run_sweep
+
+    cfg = load_toml(args.config)
+    try:
+        run_sweep(cfg, args.out, resume=args.resume, progress=not args.quiet)
+    except KeyboardInterrupt:
+        print(f"interrupted: the finished members are in {args.out}; rerun with --resume for the rest",
+              file=sys.stderr)
+        return 130
+    print(f"wrote {args.out}")
+    return 0
+
+
+def _selected(path, key):
+    from ._store import read_store
+
+    _, members = read_store(path)
+    if key is None:
+        return members
+    if key not in members:
+        raise ValueError(f"{path}: no member {key!r}; stored: {sorted(members)[:10]}")
+    return {key: members[key]}
+
+
+def _cmd_plot(args) -> int:
+    from ._plot import plot_sweep
+
+    out = pathlib.Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    members = _selected(args.results, args.member)
+    for key, m in members.items():
+        res, tess = m.as_result(), m.tessellation()
+        plot_force_displacement(res, out / f"{key}_force_displacement.png")
+        plot_broken_bonds(tess, res, out / f"{key}_broken_bonds.png")
+    axes = sorted({k for m in members.values() for k in m.label if k != "seed"}
+                  - {k for k in ("cells",) if len({m.label.get(k) for m in members.values()}) == 1})
+    if len(members) > 1 and axes:
+        x = axes[0]
+        rest = [k for k in axes[1:]]
+        groups = [", ".join(f"{k}={m.label.get(k)}" for k in rest) for m in members.values()]
+        plot_sweep([m.label.get(x) for m in members.values()], [m.scalars["fmax"] for m in members.values()],
+                   groups, x, out / "fmax.png")
+    print(f"wrote the figures of {len(members)} member(s) in {out}")
+    return 0
+
+
+def _cmd_export(args) -> int:
+    out = pathlib.Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    for key, m in _selected(args.results, args.member).items():
+        res, tess = m.as_result(), m.tessellation()
+        rotation = _rotation_matrices(res.rotation)
+        frags_label = m.fragment_label
+        write_vtu(out / f"{key}_cells.vtu", cells_mesh(tess, res.displacement, rotation,
+                                                       cell_data={"displacement": res.displacement,
+                                                                  "fragment": frags_label}))
+        _write_crack_series(tess, res, out, key, args.frames)
+    print(f"wrote {out}: per member the final cells (KEY_cells.vtu) and the crack growth as a ParaView "
+          "time series (KEY_crack.pvd)")
+    return 0
+
+
+def _write_crack_series(tess, res, out, key, frames: int) -> None:
+    """Every interior face with a ``broken`` flag at ``frames`` record times: VTU files and a
+    ``.pvd`` collection that ParaView reads as a time series."""
+    from ._export import faces_mesh
+
+    times = res.time[np.unique(np.linspace(0, len(res.time) - 1, max(1, frames)).round().astype(int))]
+    break_time = np.where(res.bond_break_step >= 0, res.bond_break_step * res.dt, np.inf)
+    entries = []
+    for i, t in enumerate(times):
+        name = f"{key}_crack_{i:04d}.vtu"
+        mesh = faces_mesh(tess, cell_data={"broken": (break_time <= t).astype(np.int8),
+                                           "break_mode": res.bond_break_mode})
+        write_vtu(out / name, mesh)
+        entries.append(f'    <DataSet timestep="{t:.9g}" file="{name}"/>')
+    (out / f"{key}_crack.pvd").write_text(
+        '<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1">\n  <Collection>\n'
+        + "\n".join(entries) + "\n  </Collection>\n</VTKFile>\n")
+
+
+def _cmd_info(args) -> int:
+    from ._info import describe
+
+    print(describe(args.cells, args.seed, args.case, args.dtype, args.max_displacement))
     return 0
 
 
@@ -87,6 +196,30 @@ def main(argv=None) -> int:
     run.add_argument("--out", default="out", help="output directory")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=_cmd_run)
+    sw = sub.add_parser("sweep", help="an ensemble over the grid of a TOML configuration, into an HDF5 store")
+    sw.add_argument("config", help="TOML configuration (see docs/config.md)")
+    sw.add_argument("--out", default="sweep.h5", help="the HDF5 store")
+    sw.add_argument("--resume", action="store_true", help="run only the members missing from --out")
+    sw.add_argument("--quiet", action="store_true", help="no progress bar")
+    sw.set_defaults(func=_cmd_sweep)
+    pl = sub.add_parser("plot", help="figures of a results file: per member, and Fmax over the grid")
+    pl.add_argument("results", help="an HDF5 store (results.h5 of run, or a sweep's)")
+    pl.add_argument("--member", default=None, help="one member's key (default: all)")
+    pl.add_argument("--out", default="plots", help="output directory")
+    pl.set_defaults(func=_cmd_plot)
+    ex = sub.add_parser("export", help="VTU files for ParaView: final cells, crack growth time series")
+    ex.add_argument("results", help="an HDF5 store")
+    ex.add_argument("--member", default=None, help="one member's key (default: all)")
+    ex.add_argument("--frames", type=int, default=20, help="time steps of the crack series")
+    ex.add_argument("--out", default="export", help="output directory")
+    ex.set_defaults(func=_cmd_export)
+    inf = sub.add_parser("info", help="the grain, dt, steps, memory and run-time estimate of a run, before it")
+    inf.add_argument("--cells", type=int, default=DEFAULT_CELLS)
+    inf.add_argument("--seed", type=int, default=0)
+    inf.add_argument("--case", choices=["A", "B"], default="A")
+    inf.add_argument("--dtype", choices=["float64", "float32"], default="float64")
+    inf.add_argument("--max-displacement", type=float, default=6e-3)
+    inf.set_defaults(func=_cmd_info)
     rep = sub.add_parser("reproduce", help="the paper's numerical study: figures and report.md with a "
                                            "verdict per claim")
     rep.add_argument("--cells", type=int, default=500, help="cells per grain")

@@ -62,6 +62,13 @@ class StoredMember:
     fragment_label: np.ndarray
     fragment_mass: np.ndarray
 
+    def as_result(self):
+        """The stored run as a ``Result`` (without the device state)."""
+        from ._simulate import Result
+
+        return Result(**self.series, **self.final, **self.scalars, wall_names=self.wall_names,
+                      scene=self.scene, params=self.params)
+
     def tessellation(self):
         """The member's tessellation, rebuilt from its seeds and domain (deterministic)."""
         from ._tessellation import tessellate

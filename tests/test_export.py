@@ -62,8 +62,15 @@ def test_cli_run_writes_curve_figure_and_meshes(tmp_path, capsys):
     assert "Fmax = " in out
     curve = np.loadtxt(tmp_path / "curve.csv", delimiter=",", skiprows=1)
     assert curve.shape[1] == 1 + 2 + 2 + 3 and curve[-1, 0] == pytest.approx(1e-3, rel=0.05)
-    for name in ("force_displacement.png", "cells.vtu", "crack.vtu"):
+    for name in ("force_displacement.png", "broken_bonds.png", "cells.vtu", "crack.vtu"):
         assert (tmp_path / name).stat().st_size > 0
+    # The store holds the same run; the checkpoint is gone once it is written.
+    from jaxcrush._store import read_store
+
+    attrs, members = read_store(tmp_path / "results.h5")
+    assert attrs["config"]["cells"] == 40 and list(members) == ["m00000"]
+    np.testing.assert_array_equal(members["m00000"].series["top_displacement"], curve[:, 0])
+    assert not (tmp_path / "run.ckpt.h5").exists()
 
 
 def test_cli_bad_input_is_a_clear_error(tmp_path, capsys):
