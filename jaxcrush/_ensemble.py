@@ -4,10 +4,12 @@ and sharded over the devices.
 Members are grouped by what their compiled step needs to share: the scene's model terms,
 solver and dtype (wall positions live in the model arrays, so scenes that differ only in
 their walls' normals or gaps, e.g. several contact angles, batch together) and the number
-of walls. A batch is padded to common capacities (``_model.pad_model``: padded cells have
-no interaction, padded bonds start broken, padded contact points carry no impulse) and runs
-with one time step, the smallest of its members' (``dt_safety`` x each member's stability
-limit), and one record interval in steps. A member's ``Result`` equals
+of walls. Each such group compiles one program: its members are padded to common capacities
+(``_model.pad_model``: padded cells have no interaction, padded bonds start broken, padded
+contact points carry no impulse) and run, in batches of one length, with one time step, the
+smallest of its members' (``dt_safety`` x each member's stability limit), and one record
+interval in steps. A member's ``wall_time`` is the time from its batch's start to its own
+stop (compile apart). A member's ``Result`` equals
 ``simulate(member.tessellation, member.scene, member.params, dt=result.dt)`` (``benchmarks``
 and ``tests/test_ensemble.py`` measure how closely).
 """
@@ -70,8 +72,8 @@ def simulate_ensemble(members: Sequence[Member], *, batch_size: int | None = Non
         batch_size: members vmapped together (default: one per device); rounded up to a
             multiple of the number of devices, whose member axis is sharded over them.
         devices: the devices to shard over (default ``jax.devices()``).
-        dt: one time step for every member (default: per batch, ``dt_safety`` x the smallest
-            stability limit of its members).
+        dt: one time step for every member (default: per group of members sharing a program,
+            ``dt_safety`` x the smallest stability limit of its members).
         on_result: called as ``on_result(index, result)`` as soon as each member finishes
             (for example to store it), in finishing order.
         The other arguments are those of ``simulate``.
@@ -84,75 +86,90 @@ def simulate_ensemble(members: Sequence[Member], *, batch_size: int | None = Non
         raise ValueError(f"batch_size must be an integer >= 1, got {batch_size!r}")
     batch_size = -(-batch_size // len(devices)) * len(devices)
     members = list(members)
-    limits = []
+    limits, caps = [], []
     for i, m in enumerate(members):
         try:
             check_loading(m.scene)
-            _, params, info = prepare_host(m.tessellation, m.scene, m.params, dt=dt, dt_safety=dt_safety)
+            host, params, info = prepare_host(m.tessellation, m.scene, m.params, dt=dt, dt_safety=dt_safety)
         except ValueError as err:
             raise ValueError(f"ensemble member {i} ({m.label or 'no label'}): {err}") from None
         members[i] = dataclasses.replace(m, params=params)
         limits.append(info["dt_limit"])
+        caps.append(capacities(host))
 
     groups: dict = {}
     for i, m in enumerate(members):
         groups.setdefault(batch_key(m.scene), []).append(i)
-    batches = [idx[j:j + batch_size] for idx in groups.values() for j in range(0, len(idx), batch_size)]
-
     results: list[Result | None] = [None] * len(members)
     bar = _progress(progress, len(members))
-    for batch in batches:
-        batch_dt = dt if dt is not None else dt_safety * min(limits[i] for i in batch)
-        done = _run_batch([members[i] for i in batch], devices, batch_dt, max_displacement,
-                          stop_after_peak, record_interval, records_per_chunk, max_steps)
-        for j, result in done:
-            results[batch[j]] = result
-            if on_result is not None:
-                on_result(batch[j], result)
-            if bar is not None:
-                bar.update(1)
+    for scene, index in groups.items():
+        # One program per group: common capacities, time step and batch length.
+        group_caps = {k: max(caps[i][k] for i in index) for k in caps[index[0]]}
+        group_dt = dt if dt is not None else dt_safety * min(limits[i] for i in index)
+        length = min(batch_size, -(-len(index) // len(devices)) * len(devices))
+        velocity = max(float(np.max(members[i].params.velocity)) for i in index)
+        record_every = steps_per_record(record_interval, velocity, group_dt)
+        program = _Program(scene, devices, records_per_chunk, record_every)
+        for start in range(0, len(index), length):
+            batch = index[start:start + length]
+            done = _run_batch(program, [members[i] for i in batch], length, group_caps, group_dt,
+                              max_displacement, stop_after_peak, max_steps)
+            for j, result in done:
+                results[batch[j]] = result
+                if on_result is not None:
+                    on_result(batch[j], result)
+                if bar is not None:
+                    bar.update(1)
     if bar is not None:
         bar.close()
     return results
 
 
-def _run_batch(members, devices, dt, max_displacement, stop_after_peak, record_interval,
-               records_per_chunk, max_steps):
+class _Program:
+    """The vmapped, sharded chunk of one group, compiled at its first batch."""
+
+    def __init__(self, scene, devices, records_per_chunk, record_every):
+        self.scene = scene
+        self.record_every = record_every
+        self.sharding = NamedSharding(Mesh(np.array(devices), ("member",)), PartitionSpec("member"))
+        self.chunk = jax.jit(jax.vmap(lambda m, p, s: run_records(scene, m, p, s, records_per_chunk, record_every)),
+                             in_shardings=self.sharding, out_shardings=self.sharding)
+        self.compiled = None
+        self.compile_time = 0.0
+
+    def __call__(self, model, params, state):
+        if self.compiled is None:
+            t0 = _time.perf_counter()
+            self.compiled = self.chunk.lower(model, params, state).compile()
+            self.compile_time = _time.perf_counter() - t0
+        return self.compiled(model, params, state)
+
+
+def _run_batch(program, members, length, caps, dt, max_displacement, stop_after_peak, max_steps):
     """Yield ``(position in batch, Result)`` as the members of one batch finish."""
-    scene = batch_key(members[0].scene)
+    scene = program.scene
     hosts, infos = [], []
     for m in members:
         host, _, info = prepare_host(m.tessellation, m.scene, m.params, dt=dt, force_dt=True)
-        hosts.append(host)
+        hosts.append(pad_model(host, **caps))
         infos.append(info)
-    # Fill the batch up to a multiple of the devices with copies of the last member (ignored).
-    fill = -len(members) % len(devices)
-    caps = {k: max(capacities(h)[k] for h in hosts) for k in capacities(hosts[0])}
-    padded = [pad_model(h, **caps) for h in hosts]
-    padded += [padded[-1]] * fill
+    # Fill the batch up to its length with copies of the last member (ignored).
+    fill = length - len(members)
     params = [m.params for m in members] + [members[-1].params] * fill
+    n_bonds = [m.tessellation.n_faces for m in members] + [members[-1].tessellation.n_faces] * fill
     dtype = jnp.dtype(scene.dtype)
-    model = to_device(jax.tree_util.tree_map(lambda *xs: np.stack(xs), *padded), dtype)
-    params = cast_params(_stack_params(params, [h.n_bonds for h in hosts] + [hosts[-1].n_bonds] * fill,
-                                       caps["n_bonds"]), dtype)
+    model = to_device(jax.tree_util.tree_map(lambda *xs: np.stack(xs), *(hosts + [hosts[-1]] * fill)), dtype)
+    params = cast_params(_stack_params(params, n_bonds, caps["n_bonds"]), dtype)
     state = jax.vmap(lambda m: initial_state(m, scene))(model)
     # Every array (records included) has the member axis first: shard it over the devices.
-    sharding = NamedSharding(Mesh(np.array(devices), ("member",)), PartitionSpec("member"))
-    model, params, state = jax.device_put((model, params, state), sharding)
-
-    velocity = max(float(np.max(m.params.velocity)) for m in members)
-    record_every = steps_per_record(record_interval, velocity, dt)
-    t0 = _time.perf_counter()
-    chunk = jax.jit(jax.vmap(lambda m, p, s: run_records(scene, m, p, s, records_per_chunk, record_every)),
-                    in_shardings=sharding, out_shardings=sharding)
-    chunk = chunk.lower(model, params, state).compile()
-    compile_time = _time.perf_counter() - t0
+    model, params, state = jax.device_put((model, params, state), program.sharding)
 
     trackers = [RunTracker(check_loading(m.scene), max_displacement, stop_after_peak, max_steps)
                 for m in members]
+    compiles_here = program.compiled is None
     t0 = _time.perf_counter()
     while any(t.status is None for t in trackers):
-        state, rec = chunk(model, params, state)
+        state, rec = program(model, params, state)
         rec, steps, bad_step, bad_quantity = jax.device_get((rec, state.step, state.bad_step, state.bad_quantity))
         for j, t in enumerate(trackers):
             if t.status is not None:
@@ -161,8 +178,9 @@ def _run_batch(members, devices, dt, max_displacement, stop_after_peak, record_i
             if t.status is not None:
                 final = jax.device_get(jax.tree_util.tree_map(lambda a, j=j: a[j], state))
                 m = members[j]
-                yield j, t.result(m.tessellation, m.scene, m.params, final, infos[j], record_every,
-                                  _time.perf_counter() - t0, compile_time)
+                wall = _time.perf_counter() - t0 - (program.compile_time if compiles_here else 0.0)
+                yield j, t.result(m.tessellation, m.scene, m.params, final, infos[j], program.record_every,
+                                  wall, program.compile_time)
 
 
 def _stack_params(params: list[Params], n_bonds: list[int], capacity: int) -> Params:

@@ -43,8 +43,8 @@ def test_results_come_back_in_order_and_as_they_finish():
     seen = []
     results = jc.simulate_ensemble(ms, batch_size=1, on_result=lambda i, r: seen.append((i, r.fmax)), **CONTROL)
     assert sorted(seen) == [(0, results[0].fmax), (1, results[1].fmax)]
-    # Members of different sizes batched one by one keep their own dt.
-    assert results[0].dt != results[1].dt
+    # One program for the group: batches of one share the time step and the compilation.
+    assert results[0].dt == results[1].dt and results[0].compile_time == results[1].compile_time > 0
 
 
 def test_bad_member_is_refused_before_any_run():
