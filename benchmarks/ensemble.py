@@ -1,0 +1,107 @@
+"""Ensemble throughput: members per hour, against the same members run on one pinned core.
+
+    python benchmarks/ensemble.py [--cells 500 2000] [--batches 1 2 4 8 16 32] [--members 8]
+                                  [--steps 400] [--json out.jsonl]
+
+Every configuration runs the same ``--members`` diametral members (seeds 0, 1, ...) for a
+fixed ``--steps`` steps each (no stop criterion, so every configuration does the same work)
+in a fresh process, and reports run time without compilation:
+
+* ``pinned``: one XLA device, batch 1, the process pinned to core 0 (``taskset -c 0``): the
+  baseline;
+* ``1dev-bB``: one XLA device, batches of B members vmapped;
+* ``2dev-bB``: two XLA host devices (``jax_num_cpu_devices=2``), the member axis sharded;
+* ``2proc``: two processes, each pinned to its own core, each running half of the members.
+
+members/hour = members / run time x 3600, and the speed-up over ``pinned``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+
+
+def worker(args) -> None:
+    import jax
+
+    jax.config.update("jax_num_cpu_devices", args.devices)
+    import jaxcrush as jc
+
+    members = [jc.Member(jc.tessellate_cylinder(args.cells, seed=s), jc.Scene.diametral("A"))
+               for s in range(args.first, args.first + args.count)]
+    t0 = time.perf_counter()
+    results = jc.simulate_ensemble(members, batch_size=args.batch, max_displacement=1.0, stop_after_peak=None,
+                                   max_steps=args.steps, records_per_chunk=5, progress=False)
+    total = time.perf_counter() - t0
+    compile_s = results[0].compile_time
+    print(json.dumps({"run_s": total - compile_s, "compile_s": compile_s, "steps": [r.steps for r in results]}))
+
+
+def launch(cells, count, first, batch, devices, steps, core=None):
+    cmd = [sys.executable, os.path.abspath(__file__), "--worker", "--cells", str(cells), "--count", str(count),
+           "--first", str(first), "--batch", str(batch), "--devices", str(devices), "--steps", str(steps)]
+    if core is not None:
+        cmd = ["taskset", "-c", str(core)] + cmd
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
+
+
+def collect(procs) -> dict:
+    outs = [json.loads(p.communicate()[0].strip().splitlines()[-1]) for p in procs]
+    return {"run_s": max(o["run_s"] for o in outs), "compile_s": max(o["compile_s"] for o in outs)}
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--cells", type=int, nargs="+", default=[500, 2000])
+    ap.add_argument("--batches", type=int, nargs="+", default=[1, 2, 4, 8, 16, 32])
+    ap.add_argument("--members", type=int, default=8)
+    ap.add_argument("--steps", type=int, default=400)
+    ap.add_argument("--count", type=int, default=0, help=argparse.SUPPRESS)
+    ap.add_argument("--first", type=int, default=0, help=argparse.SUPPRESS)
+    ap.add_argument("--batch", type=int, default=1, help=argparse.SUPPRESS)
+    ap.add_argument("--devices", type=int, default=1, help=argparse.SUPPRESS)
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args()
+    if args.worker:
+        args.cells = args.cells[0]
+        return worker(args)
+    sys.path.insert(0, HERE)
+    from _machine import describe_machine
+
+    print(describe_machine())
+    print(f"{args.members} members x {args.steps} steps each; run time without compilation")
+    print("| N | configuration | run s | compile s | members/hour | x pinned |")
+    print("|---|---|---|---|---|---|")
+    m, s = args.members, args.steps
+    for n in args.cells:
+        configs = [("pinned", lambda: [launch(n, m, 0, 1, 1, s, core=0)])]
+        for b in args.batches:
+            if b <= m:
+                configs.append((f"1dev-b{b}", lambda b=b: [launch(n, m, 0, b, 1, s)]))
+                if b >= 2:
+                    configs.append((f"2dev-b{b}", lambda b=b: [launch(n, m, 0, b, 2, s)]))
+        configs.append(("2proc", lambda: [launch(n, m // 2, 0, 1, 1, s, core=0),
+                                          launch(n, m - m // 2, m // 2, 1, 1, s, core=1)]))
+        base = None
+        for name, start in configs:
+            out = collect(start())
+            rate = m / out["run_s"] * 3600
+            base = rate if base is None else base
+            print(f"| {n} | {name} | {out['run_s']:.1f} | {out['compile_s']:.1f} | {rate:.0f} | {rate / base:.2f} |",
+                  flush=True)
+            if args.json:
+                with open(args.json, "a") as f:
+                    f.write(json.dumps({"n": n, "config": name, **out, "members_per_hour": rate,
+                                        "members": m, "steps": s}) + "\n")
+
+
+if __name__ == "__main__":
+    main()
