@@ -79,6 +79,14 @@ def _cmd_sweep(args) -> int:
     from ._sweep import load_toml, run_sweep
 
     cfg = load_toml(args.config)
+    if args.distributed:
+        import jax
+
+        # CPU processes exchange the records through gloo (no effect on GPUs). Under SLURM
+        # jax.distributed finds the coordinator and this process's rank itself.
+        jax.config.update("jax_cpu_collectives_implementation", "gloo")
+        jax.distributed.initialize(coordinator_address=args.coordinator, num_processes=args.num_processes,
+                                   process_id=args.process_id)
     try:
         run_sweep(cfg, args.out, resume=args.resume, progress=not args.quiet)
     except KeyboardInterrupt:
@@ -201,6 +209,11 @@ def main(argv=None) -> int:
     sw.add_argument("--out", default="sweep.h5", help="the HDF5 store")
     sw.add_argument("--resume", action="store_true", help="run only the members missing from --out")
     sw.add_argument("--quiet", action="store_true", help="no progress bar")
+    sw.add_argument("--distributed", action="store_true",
+                    help="one process per host through jax.distributed (SLURM detected); docs/cluster.md")
+    sw.add_argument("--coordinator", default=None, help="HOST:PORT of process 0 (without SLURM)")
+    sw.add_argument("--num-processes", type=int, default=None, help="number of processes (without SLURM)")
+    sw.add_argument("--process-id", type=int, default=None, help="this process's rank (without SLURM)")
     sw.set_defaults(func=_cmd_sweep)
     pl = sub.add_parser("plot", help="figures of a results file: per member, and Fmax over the grid")
     pl.add_argument("results", help="an HDF5 store (results.h5 of run, or a sweep's)")

@@ -71,11 +71,14 @@ def simulate_ensemble(members: Sequence[Member], *, batch_size: int | None = Non
         members: the members; all are validated before any runs.
         batch_size: members vmapped together (default: one per device); rounded up to a
             multiple of the number of devices, whose member axis is sharded over them.
-        devices: the devices to shard over (default ``jax.devices()``).
+        devices: the devices to shard over (default ``jax.devices()``: after
+            ``jax.distributed.initialize()``, those of every process; each process then
+            builds every member and runs its shards, and all of them return every result).
         dt: one time step for every member (default: per group of members sharing a program,
             ``dt_safety`` x the smallest stability limit of its members).
         on_result: called as ``on_result(index, result)`` as soon as each member finishes
-            (for example to store it), in finishing order.
+            (for example to store it), in finishing order; on every process of a
+            multi-process run (``jax.process_index()`` tells them apart).
         The other arguments are those of ``simulate``.
     """
     check_run_control(max_displacement, stop_after_peak, record_interval, records_per_chunk)
@@ -162,7 +165,7 @@ def _run_batch(program, members, length, caps, dt, max_displacement, stop_after_
     params = cast_params(_stack_params(params, n_bonds, caps["n_bonds"]), dtype)
     state = jax.vmap(lambda m: initial_state(m, scene))(model)
     # Every array (records included) has the member axis first: shard it over the devices.
-    model, params, state = jax.device_put((model, params, state), program.sharding)
+    model, params, state = _to_global((model, params, state), program.sharding)
 
     trackers = [RunTracker(check_loading(m.scene), max_displacement, stop_after_peak, max_steps)
                 for m in members]
@@ -170,17 +173,36 @@ def _run_batch(program, members, length, caps, dt, max_displacement, stop_after_
     t0 = _time.perf_counter()
     while any(t.status is None for t in trackers):
         state, rec = program(model, params, state)
-        rec, steps, bad_step, bad_quantity = jax.device_get((rec, state.step, state.bad_step, state.bad_quantity))
+        rec, steps, bad_step, bad_quantity = _fetch((rec, state.step, state.bad_step, state.bad_quantity))
         for j, t in enumerate(trackers):
             if t.status is not None:
                 continue
             t.update({k: v[j] for k, v in rec.items()}, int(steps[j]), int(bad_step[j]), int(bad_quantity[j]))
             if t.status is not None:
-                final = jax.device_get(jax.tree_util.tree_map(lambda a, j=j: a[j], state))
+                final = jax.tree_util.tree_map(lambda a, j=j: a[j], _fetch(state))
                 m = members[j]
                 wall = _time.perf_counter() - t0 - (program.compile_time if compiles_here else 0.0)
                 yield j, t.result(m.tessellation, m.scene, m.params, final, infos[j], program.record_every,
                                   wall, program.compile_time)
+
+
+def _to_global(tree, sharding):
+    """Arrays of the whole batch (the same on every process) as arrays sharded over the mesh,
+    which may span several processes (``jax.distributed``)."""
+    def put(a):
+        a = np.asarray(a)
+        return jax.make_array_from_callback(a.shape, sharding, lambda index: a[index])
+
+    return jax.tree_util.tree_map(put, tree)
+
+
+def _fetch(tree):
+    """Host copies of (possibly multi-process) sharded arrays, on every process."""
+    if jax.process_count() == 1:
+        return jax.device_get(tree)
+    from jax.experimental import multihost_utils
+
+    return multihost_utils.process_allgather(tree, tiled=True)
 
 
 def _stack_params(params: list[Params], n_bonds: list[int], capacity: int) -> Params:

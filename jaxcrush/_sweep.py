@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import pathlib
 
+import jax
+
 from ._config import expand, parse_config
 from ._ensemble import Member, simulate_ensemble
 from ._store import read_store, write_members
@@ -52,6 +54,8 @@ def run_sweep(cfg: dict, out, *, resume: bool = False, progress: bool = True, lo
                       label=s.label) for s in todo]
 
     def store(i, result):
+        if jax.process_index() != 0:  # one writer in a multi-process run (every process has every result)
+            return
         write_members(out, [(todo[i].key, members[i], result)], config=cfg)
         log(f"  {todo[i].key} {todo[i].label}: Fmax {result.fmax:.4g} at {result.delta_crit:.3g} d, "
             f"{result.status}")

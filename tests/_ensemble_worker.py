@@ -1,5 +1,11 @@
 """Run a small ensemble and the single runs of its members; print their largest relative
-difference (a subprocess of tests/test_ensemble.py, which sets up the devices first)."""
+difference (a subprocess of tests/test_ensemble.py).
+
+    python _ensemble_worker.py DEVICES BATCH [PROCESS_ID PORT]
+
+With PROCESS_ID and PORT it is one of two processes of a ``jax.distributed`` run on
+localhost; process 0 reports.
+"""
 
 import json
 import sys
@@ -30,7 +36,12 @@ def max_difference(results, ms):
 
 if __name__ == "__main__":
     jax.config.update("jax_num_cpu_devices", int(sys.argv[1]))
+    if len(sys.argv) > 3:
+        jax.config.update("jax_cpu_collectives_implementation", "gloo")
+        jax.distributed.initialize(coordinator_address=f"127.0.0.1:{sys.argv[4]}", num_processes=2,
+                                   process_id=int(sys.argv[3]))
     ms = members(3)
     results = jc.simulate_ensemble(ms, batch_size=int(sys.argv[2]), **CONTROL)
-    print(json.dumps({"devices": len(jax.devices()), "difference": max_difference(results, ms),
-                      "statuses": [r.status for r in results]}))
+    if jax.process_index() == 0:
+        print(json.dumps({"devices": len(jax.devices()), "processes": jax.process_count(),
+                          "difference": max_difference(results, ms), "statuses": [r.status for r in results]}))

@@ -2,6 +2,7 @@
 
 import json
 import pathlib
+import socket
 import subprocess
 import sys
 
@@ -36,6 +37,22 @@ def test_sharded_over_two_host_devices_equals_single_runs():
     report = json.loads(out.stdout.strip().splitlines()[-1])
     assert report["devices"] == 2 and report["statuses"] == ["max steps"] * 3
     assert report["difference"] < 1e-11
+
+
+def test_two_processes_on_localhost_equal_single_runs():
+    # jax.distributed with the coordinator on 127.0.0.1: one CPU device per process, the
+    # member axis sharded over both, every process builds every member and gets every result.
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    procs = [subprocess.Popen([sys.executable, str(WORKER), "1", "2", str(i), str(port)], stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True) for i in (0, 1)]
+    outs = [p.communicate(timeout=900) for p in procs]
+    for p, (_, err) in zip(procs, outs):
+        assert p.returncode == 0, err[-3000:]
+    report = json.loads(outs[0][0].strip().splitlines()[-1])
+    assert report["processes"] == 2 and report["devices"] == 2
+    assert report["statuses"] == ["max steps"] * 3 and report["difference"] < 1e-11
 
 
 def test_results_come_back_in_order_and_as_they_finish():
