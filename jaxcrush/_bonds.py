@@ -71,10 +71,21 @@ def dashpot_eta(model, params, n_comp):
     return 2.0 * params.damping * jnp.sqrt(k * model.bond_mred[:, None])
 
 
-def elastic_energy(model, params, stretch, intact, n_comp):
-    """``0.5 sum k Delta^2`` over the intact bonds."""
+def elastic_energy(model, params, stretch, intact, n_comp, damage=None):
+    """``0.5 sum (1 - D) k Delta^2`` over the intact bonds (``damage`` D ``[b]``, or none)."""
     _, k = _stiffness(model, params, n_comp)
-    return 0.5 * jnp.sum(jnp.where(intact[:, None], k * stretch**2, 0.0))
+    energy = jnp.where(intact[:, None], k * stretch**2, 0.0)
+    if damage is not None:
+        energy = energy * (1.0 - damage)[:, None]
+    return 0.5 * jnp.sum(energy)
+
+
+def damage_ramp(ratio, width):
+    """The smooth model's damage ``D(r)``: 0 below ``r = 1 - width/2``, 1 above
+    ``1 + width/2``, the C1 smoothstep ``3t^2 - 2t^3`` between (``r`` the load over the
+    strength); the brittle step at ``r = 1`` as ``width -> 0``."""
+    t = jnp.clip((ratio - 1.0) / width + 0.5, 0.0, 1.0)
+    return t * t * (3.0 - 2.0 * t)
 
 
 def _strength(model, params, n_comp):
@@ -107,10 +118,16 @@ def bond_update(model, params, scene, state, geometry, displacement, rotation, v
     them; with tangential components their couple about the pair does not vanish, so that
     variant is neither conservative nor angular-momentum conserving.
 
+    With ``scene.bond_breakage == "smooth"`` a bond's springs and dashpots carry ``1 - D``
+    of their force, the damage ``D = max over time of damage_ramp(r, Params.break_width)``
+    (irreversible; ``r`` the largest load-to-strength ratio of its components), and the bond
+    breaks (is counted broken, mode: the component with the largest ratio) once D = 1.
+
     Returns:
         ``force [n, 3]``, ``torque [n, 3]`` on the cells, the new ``intact [b]``,
-        ``broken_now [b]``, ``mode [b]`` (of the bonds broken now), ``damping_power`` and
-        ``released`` (elastic energy of the bonds broken now).
+        ``broken_now [b]``, ``mode [b]`` (of the bonds broken now), ``damping_power``,
+        ``released`` (elastic energy of the bonds broken now, or lost to damage) and the new
+        ``damage [b]`` (the state's, unchanged, in brittle scenes).
     """
     n_comp = 3 if scene.bond_tangential else 1
     frame, frame_change, arm_change, delta = geometry
@@ -133,8 +150,19 @@ def bond_update(model, params, scene, state, geometry, displacement, rotation, v
     k_star, k = _stiffness(model, params, n_comp)
     # Stress-based test k* Delta / l0 >= sigma: no division, so k_t* = 0 never breaks.
     load = k_star * jnp.concatenate([stretch[:, :1], jnp.abs(stretch[:, 1:])], axis=1)
-    over = load >= model.bond_length[:, None] * _strength(model, params, n_comp)
-    broken_now = state.bond_intact & jnp.any(over, axis=1)
+    capacity = model.bond_length[:, None] * _strength(model, params, n_comp)
+    smooth = scene.bond_breakage == "smooth"
+    if smooth:
+        ratio = load / capacity
+        largest = jnp.max(ratio, axis=1)
+        damage = jnp.where(state.bond_intact, jnp.maximum(state.bond_damage, damage_ramp(largest, params.break_width)),
+                           1.0)
+        over = ratio >= largest[:, None]
+        broken_now = state.bond_intact & (damage >= 1.0)
+    else:
+        damage = state.bond_damage
+        over = load >= capacity
+        broken_now = state.bond_intact & jnp.any(over, axis=1)
     intact = state.bond_intact & ~broken_now
     mode = jnp.where(over[:, 0], TENSION, SHEAR_T)
     if scene.bond_tangential:
@@ -145,6 +173,8 @@ def bond_update(model, params, scene, state, geometry, displacement, rotation, v
         tension = jnp.where(intact[:, None], k * stretch + eta * rate, 0.0)
     else:
         tension = jnp.where(intact[:, None], k * stretch, 0.0)
+    if smooth:
+        tension = tension * (1.0 - damage)[:, None]
     if scene.bond_forces == "energy":
         grad_u, grad_spin = jax.linear_transpose(linear, displacement, spin0)(tension)
         force, torque = -grad_u, -grad_spin
@@ -155,6 +185,12 @@ def bond_update(model, params, scene, state, geometry, displacement, rotation, v
             -jnp.concatenate([f, vec.cross(arm[:, 0], f)], axis=1),
         ]), jnp.concatenate([q, p]), n)
         force, torque = both[:, :3], both[:, 3:]
-    damping_power = jnp.sum(jnp.where(intact[:, None], eta * rate**2, 0.0)) if explicit else 0.0
-    released = 0.5 * jnp.sum(jnp.where(broken_now[:, None], k * stretch**2, 0.0))
-    return force, torque, intact, broken_now, mode, damping_power, released
+    if smooth:
+        health = (1.0 - damage)[:, None]
+        damping_power = jnp.sum(jnp.where(intact[:, None], health * eta * rate**2, 0.0)) if explicit else 0.0
+        lost = jnp.where(state.bond_intact, damage - state.bond_damage, 0.0)
+        released = 0.5 * jnp.sum(lost[:, None] * k * stretch**2)
+    else:
+        damping_power = jnp.sum(jnp.where(intact[:, None], eta * rate**2, 0.0)) if explicit else 0.0
+        released = 0.5 * jnp.sum(jnp.where(broken_now[:, None], k * stretch**2, 0.0))
+    return force, torque, intact, broken_now, mode, damping_power, released, damage

@@ -27,6 +27,8 @@ class Params:
         mu_cells: Coulomb friction between cells (used where the scene has cell friction).
         mu_walls: Coulomb friction between cells and walls.
         velocity: speed V of the moving walls (units of d / tau).
+        break_width: width of the smooth model's damage ramp in load-to-strength ratio
+            (``Scene(bond_breakage="smooth")`` only; the brittle model as it goes to 0).
     """
 
     k_n: float = 1.0
@@ -37,6 +39,7 @@ class Params:
     mu_cells: float = 0.0
     mu_walls: float = 0.3
     velocity: float = 1e-4
+    break_width: float = 0.05
 
     @classmethod
     def for_case(cls, case: str = "A", **overrides) -> "Params":
@@ -64,6 +67,7 @@ class Params:
             "mu_cells": (lambda x: x >= 0, ">= 0"),
             "mu_walls": (lambda x: x >= 0, ">= 0"),
             "velocity": (lambda x: x > 0, "> 0"),
+            "break_width": (lambda x: x > 0, "> 0"),
         }
         for name, (ok, allowed) in rules.items():
             value = np.asarray(getattr(self, name), dtype=float)

@@ -50,7 +50,8 @@ def _record(scene, model, params, state, wall_impulse, iterations, residual, pen
         wall_tangential_force=jnp.sqrt(vec.dot(tangential, tangential)) / duration,
         broken_count=counts.astype(jnp.int32),
         kinetic_energy=kinetic_energy(model, state),
-        elastic_energy=elastic_energy(model, params, stretch, state.bond_intact, n_comp),
+        elastic_energy=elastic_energy(model, params, stretch, state.bond_intact, n_comp,
+                                      state.bond_damage if scene.bond_breakage == "smooth" else None),
         dissipated_energy=state.dissipated,
         work=state.work,
         solver_iterations=iterations / record_every,
@@ -59,10 +60,17 @@ def _record(scene, model, params, state, wall_impulse, iterations, residual, pen
     )
 
 
-@functools.partial(jax.jit, static_argnames=("scene", "n_records", "record_every"))
-def run_records(scene, model, params, state, n_records: int, record_every: int):
+@functools.partial(jax.jit, static_argnames=("scene", "n_records", "record_every", "remat"))
+def run_records(scene, model, params, state, n_records: int, record_every: int, remat: bool = False):
     """``n_records`` records of ``record_every`` steps each; returns ``(state, records)`` with
-    every record field of leading size ``n_records``."""
+    every record field of leading size ``n_records``.
+
+    ``remat=True`` (for reverse mode) checkpoints each record and each step: the backward pass
+    keeps the state at every record boundary and, while it recomputes one record, at every
+    step of it, and the solver's intermediates of one step at a time: memory ~ (n_records +
+    record_every) states + one step's solve, i.e. ~sqrt(steps) with record_every ~
+    sqrt(steps), for two extra forward passes.
+    """
     n_walls = len(scene.walls)
     dtype = state.velocity.dtype
 
@@ -72,10 +80,15 @@ def run_records(scene, model, params, state, n_records: int, record_every: int):
         return (st, imp + info.wall_impulse, iters + info.iterations,
                 jnp.maximum(res, info.residual), jnp.maximum(pen, info.penetration)), None
 
+    if remat:
+        one_step = jax.checkpoint(one_step)
+
     def one_record(st, _):
         zero = jnp.zeros((), dtype)
         init = (st, jnp.zeros((n_walls, 3), dtype), jnp.zeros((), jnp.int32), zero, zero)
         (st, imp, iters, res, pen), _ = jax.lax.scan(one_step, init, None, length=record_every)
         return st, _record(scene, model, params, st, imp, iters, res, pen, record_every)
 
+    if remat:
+        one_record = jax.checkpoint(one_record)
     return jax.lax.scan(one_record, state, None, length=n_records)

@@ -19,6 +19,7 @@ _POINTS = (1, 3, 4, 0)
 _BOND_FORCES = ("energy", "points")
 _CONTACT_LAWS = ("gap", "velocity")
 _BOND_DAMPING = ("explicit", "implicit")
+_BREAKAGE = ("brittle", "smooth")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -114,6 +115,11 @@ class Scene:
             ``-dt eta U+`` use the end-of-step velocities and are solved with the contact
             impulses (unconstrained rows of the same solve), so only the springs limit dt.
             Needs ``bond_forces="points"``.
+        bond_breakage: ``"brittle"`` (default, the paper's model: a bond breaks at once when
+            a component reaches its strength) or ``"smooth"``: a damage variable D rises from
+            0 to 1 over a load-to-strength ratio ``1 +- Params.break_width / 2`` (smoothstep,
+            irreversible) and scales the bond's forces by ``1 - D`` (for derivatives with
+            respect to the strengths; converges to the brittle model as the width shrinks).
         cell_friction: Coulomb friction between cells (case B); else frictionless.
         wall_friction: Coulomb friction between cells and walls (both cases).
         points_per_face: contact points per cell-cell face: 4 (the largest-area quadrilateral
@@ -144,6 +150,7 @@ class Scene:
     bond_tangential: bool = True
     bond_forces: str = "points"
     bond_damping: str = "explicit"
+    bond_breakage: str = "brittle"
     cell_friction: bool = False
     wall_friction: bool = True
     points_per_face: int = 4
@@ -168,6 +175,8 @@ class Scene:
             raise ValueError(f"bond_forces must be one of {_BOND_FORCES}, got {self.bond_forces!r}")
         if self.bond_damping not in _BOND_DAMPING:
             raise ValueError(f"bond_damping must be one of {_BOND_DAMPING}, got {self.bond_damping!r}")
+        if self.bond_breakage not in _BREAKAGE:
+            raise ValueError(f"bond_breakage must be one of {_BREAKAGE}, got {self.bond_breakage!r}")
         if self.bond_damping == "implicit" and self.bond_forces != "points":
             raise ValueError("bond_damping='implicit' needs bond_forces='points' (the energy form's "
                              f"dashpots act on the frame rotation too), got bond_forces={self.bond_forces!r}")

@@ -24,7 +24,8 @@ class State:
         displacement: ``[n, 3]`` centroid displacement u = x_b - x_b0.
         rotation: ``[n, 4]`` unit quaternion (w, x, y, z) from the reference orientation.
         velocity: ``[n, 3]``; ``angular_velocity``: ``[n, 3]`` (world frame).
-        bond_intact: ``[b]`` bool; ``bond_break_step``: ``[b]`` int32, -1 while intact;
+        bond_intact: ``[b]`` bool; ``bond_damage``: ``[b]`` the smooth model's damage D in
+        [0, 1] (``[0]`` in brittle scenes); ``bond_break_step``: ``[b]`` int32, -1 while intact;
         ``bond_break_mode``: ``[b]`` int32 (0 tension, 1 shear t, 2 shear s; -1 intact).
         face_impulse: ``[m, b, k]`` last step's impulses at the face points (m = 1 normal, or
             3 = n, t, s with cell friction; component-major like ``_contacts.Contacts``): the
@@ -44,6 +45,7 @@ class State:
     velocity: jnp.ndarray
     angular_velocity: jnp.ndarray
     bond_intact: jnp.ndarray
+    bond_damage: jnp.ndarray
     bond_break_step: jnp.ndarray
     bond_break_mode: jnp.ndarray
     face_impulse: jnp.ndarray
@@ -72,6 +74,7 @@ def initial_state(model, scene) -> State:
         velocity=jnp.zeros((n, 3), dtype),
         angular_velocity=jnp.zeros((n, 3), dtype),
         bond_intact=jnp.asarray(model.bond_mask, bool),
+        bond_damage=jnp.zeros((b,) if scene.bond_breakage == "smooth" else (0,), dtype),
         bond_break_step=jnp.full((b,), -1, jnp.int32),
         bond_break_mode=jnp.full((b,), -1, jnp.int32),
         face_impulse=jnp.zeros((mf, b, k), dtype),

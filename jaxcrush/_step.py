@@ -64,7 +64,7 @@ def step(scene, model, params, state: State):
     time_m = (state.step + (1.0 - theta)) * dt
 
     geometry = bond_geometry(model, disp_m, rot_m)
-    force, torque, intact, broken_now, mode, damping_power, released = bond_update(
+    force, torque, intact, broken_now, mode, damping_power, released, damage = bond_update(
         model, params, scene, state, geometry, disp_m, rot_m, v, w
     )
     inertia = world_tensor(rot_m, model.inertia)
@@ -79,6 +79,8 @@ def step(scene, model, params, state: State):
     start = (state.face_impulse, state.wall_impulse)
     if scene.bond_damping == "implicit":
         eta = dashpot_eta(model, params, 3 if scene.bond_tangential else 1)
+        if scene.bond_breakage == "smooth":
+            eta = eta * (1.0 - damage)[:, None]
         arm = model.bond_arm + geometry[2]
         contacts = contacts.replace(dashpots=dashpot_rows(model, scene, geometry[0], arm, eta, intact, inv_inertia))
         start = start + (state.bond_impulse,)
@@ -126,6 +128,7 @@ def step(scene, model, params, state: State):
         velocity=v_new,
         angular_velocity=w_new,
         bond_intact=intact,
+        bond_damage=damage,
         bond_break_step=jnp.where(broken_now, state.step, state.bond_break_step),
         bond_break_mode=jnp.where(broken_now, mode, state.bond_break_mode),
         face_impulse=pf,

@@ -50,7 +50,7 @@ def test_two_cell_bond_force_and_exact_break(pair, mode, axis, brk):
     q0 = state.rotation
     for delta, broken in ((0.3 * d_max, False), (d_max * (1 - 1e-9), False), (d_max * (1 + 1e-9), True)):
         u = jnp.zeros((2, 3)).at[1].set(delta * direction)
-        force, torque, intact, now, mode_now, _, released = forces(model, params, scene, state, u, q0)
+        force, torque, intact, now, mode_now, _, released, _ = forces(model, params, scene, state, u, q0)
         assert bool(now[0]) == broken
         if broken:
             assert int(mode_now[0]) == brk
@@ -69,6 +69,34 @@ def test_two_cell_bond_force_and_exact_break(pair, mode, axis, brk):
     state = state.replace(bond_intact=jnp.zeros(1, bool))
     force = forces(model, params, scene, state, jnp.zeros((2, 3)), q0)[0]
     np.testing.assert_array_equal(force, 0.0)
+
+
+@pytest.mark.parametrize("axis, brk", [(0, TENSION), (1, SHEAR_T)])
+def test_two_cell_smooth_damage_law(pair, axis, brk):
+    # F = (1 - D(r)) k Delta with r = k* Delta / (l0 sigma), D the smoothstep over r in
+    # [1 - w/2, 1 + w/2]; irreversible (D keeps its largest value); broken once D = 1.
+    scene = FREE.replace(bond_breakage="smooth")
+    params = free_params(k_n=1.3, k_t=0.7, sigma_n=4e-3, sigma_t=6e-3, break_width=0.2)
+    model, params, _ = prepare(pair, scene, params)
+    state = initial_state(model, scene)
+    direction = np.asarray(model.bond_frame[0, axis])
+    k_star, sigma = [1.3, 0.7][axis], [4e-3, 6e-3][axis]
+    d_max = 0.5 * sigma / k_star
+    for r in (0.5, 0.95, 1.0, 1.05, 0.8, 1.1):
+        u = jnp.zeros((2, 3)).at[1].set(r * d_max * direction)
+        force, _, intact, now, mode_now, _, _, damage = forces(model, params, scene, state, u,
+                                                                      state.rotation)
+        t = np.clip((max(r, 0) - 1) / 0.2 + 0.5, 0, 1)
+        expect = max(float(state.bond_damage[0]), t * t * (3 - 2 * t))
+        assert float(damage[0]) == pytest.approx(expect, abs=1e-12)
+        if expect < 1:
+            np.testing.assert_allclose(force[1], -(1 - expect) * 2 * k_star * r * d_max * direction, rtol=1e-10)
+            assert bool(intact[0])
+        else:
+            assert bool(now[0]) and int(mode_now[0]) == brk
+            np.testing.assert_array_equal(force, 0.0)
+        state = state.replace(bond_damage=damage, bond_intact=intact)
+    assert float(state.bond_damage[0]) == 1.0 and not bool(state.bond_intact[0])
 
 
 def oscillate(pair, damping, xi, dt_periods=None, dt_over_limit=None, steps=2400):
