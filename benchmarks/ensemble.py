@@ -3,9 +3,10 @@
     python benchmarks/ensemble.py [--cells 500 2000] [--batches 1 2 4 8 16 32] [--members 8]
                                   [--steps 400] [--json out.jsonl]
 
-Every configuration runs the same ``--members`` diametral members (seeds 0, 1, ...) for a
-fixed ``--steps`` steps each (no stop criterion, so every configuration does the same work)
-in a fresh process, and reports run time without compilation:
+Every configuration runs the same ``--members`` diametral members (seeds 0, 1, ...) for at
+least ``--steps`` steps each (no stop criterion; runs end at the first chunk boundary past it,
+the same in every configuration, so every configuration does the same work) in a fresh
+process, and reports run time without compilation and the steps each member took:
 
 * ``pinned``: one XLA device, batch 1, the process pinned to core 0 (``taskset -c 0``): the
   baseline;
@@ -54,7 +55,8 @@ def launch(cells, count, first, batch, devices, steps, core=None):
 
 def collect(procs) -> dict:
     outs = [json.loads(p.communicate()[0].strip().splitlines()[-1]) for p in procs]
-    return {"run_s": max(o["run_s"] for o in outs), "compile_s": max(o["compile_s"] for o in outs)}
+    return {"run_s": max(o["run_s"] for o in outs), "compile_s": max(o["compile_s"] for o in outs),
+            "steps": sorted({s for o in outs for s in o["steps"]})}
 
 
 def main():
@@ -77,9 +79,9 @@ def main():
     from _machine import describe_machine
 
     print(describe_machine())
-    print(f"{args.members} members x {args.steps} steps each; run time without compilation")
-    print("| N | configuration | run s | compile s | members/hour | x pinned |")
-    print("|---|---|---|---|---|---|")
+    print(f"{args.members} members, >= {args.steps} steps each; run time without compilation")
+    print("| N | configuration | steps/member | run s | compile s | members/hour | x pinned |")
+    print("|---|---|---|---|---|---|---|")
     m, s = args.members, args.steps
     for n in args.cells:
         configs = [("pinned", lambda: [launch(n, m, 0, 1, 1, s, core=0)])]
@@ -95,12 +97,13 @@ def main():
             out = collect(start())
             rate = m / out["run_s"] * 3600
             base = rate if base is None else base
-            print(f"| {n} | {name} | {out['run_s']:.1f} | {out['compile_s']:.1f} | {rate:.0f} | {rate / base:.2f} |",
-                  flush=True)
+            steps = "/".join(str(x) for x in out["steps"])
+            print(f"| {n} | {name} | {steps} | {out['run_s']:.1f} | {out['compile_s']:.1f} | {rate:.0f} "
+                  f"| {rate / base:.2f} |", flush=True)
             if args.json:
                 with open(args.json, "a") as f:
                     f.write(json.dumps({"n": n, "config": name, **out, "members_per_hour": rate,
-                                        "members": m, "steps": s}) + "\n")
+                                        "members": m}) + "\n")
 
 
 if __name__ == "__main__":

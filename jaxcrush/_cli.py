@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import pathlib
 import sys
 import time
@@ -78,10 +79,18 @@ def _write_member_outputs(tess, res, out: pathlib.Path, prefix: str = "") -> Non
 def _cmd_sweep(args) -> int:
     from ._sweep import load_toml, run_sweep
 
-    cfg = load_toml(args.config)
-    if args.distributed:
-        import jax
+    import jax
 
+    cfg = load_toml(args.config)
+    if not args.distributed:
+        # On a CPU, one XLA host device per core, each running its own members, is the
+        # fastest single-process layout (benchmarks/RESULTS.md, ensembles); no effect on GPUs.
+        try:
+            jax.config.update("jax_num_cpu_devices", args.devices or len(os.sched_getaffinity(0)))
+        except RuntimeError:  # JAX already in use in this process (e.g. main() from Python)
+            print(f"jaxcrush: JAX is already initialised; running on its {len(jax.devices())} device(s)",
+                  file=sys.stderr)
+    else:
         # CPU processes exchange the records through gloo (no effect on GPUs). Under SLURM
         # jax.distributed finds the coordinator and this process's rank itself.
         jax.config.update("jax_cpu_collectives_implementation", "gloo")
@@ -209,6 +218,8 @@ def main(argv=None) -> int:
     sw.add_argument("--out", default="sweep.h5", help="the HDF5 store")
     sw.add_argument("--resume", action="store_true", help="run only the members missing from --out")
     sw.add_argument("--quiet", action="store_true", help="no progress bar")
+    sw.add_argument("--devices", type=int, default=None,
+                    help="XLA host devices on a CPU (default: one per available core)")
     sw.add_argument("--distributed", action="store_true",
                     help="one process per host through jax.distributed (SLURM detected); docs/cluster.md")
     sw.add_argument("--coordinator", default=None, help="HOST:PORT of process 0 (without SLURM)")

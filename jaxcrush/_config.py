@@ -28,7 +28,7 @@ all lists, in the order of the keys below (``seed`` varies fastest). ::
     stop_after_peak = 0.3
     record_interval = 2e-5
     records_per_chunk = 20
-    batch_size = 1      # members vmapped together (per device)
+    batch_size = 1      # members per batch (rounded up to a multiple of the devices)
 """
 
 from __future__ import annotations
