@@ -44,8 +44,8 @@ from ._scene import Scene, Solver
 __all__ = ["SCHEMA", "parse_config", "expand", "MemberSpec"]
 
 _NUMBER = (int, float)
-_SCENE_FIELDS = ("bond_damping", "bond_breakage", "bond_forces", "points_per_face", "contact_stiffness", "theta", "contact_law",
-                 "contact_correction", "wall_window")
+_SCENE_FIELDS = ("bond_damping", "bond_breakage", "bond_forces", "points_per_face", "contact_stiffness", "theta",
+                 "contact_law", "contact_correction", "wall_window")
 _SOLVER_FIELDS = ("max_iter", "method", "tol", "relaxation")
 
 # section -> key -> (allowed types, default, grid axis allowed)
