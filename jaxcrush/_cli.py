@@ -127,14 +127,14 @@ def _cmd_plot(args) -> int:
         res, tess = m.as_result(), m.tessellation()
         plot_force_displacement(res, out / f"{key}_force_displacement.png")
         plot_broken_bonds(tess, res, out / f"{key}_broken_bonds.png")
-    axes = sorted({k for m in members.values() for k in m.label if k != "seed"}
-                  - {k for k in ("cells",) if len({m.label.get(k) for m in members.values()}) == 1})
-    if len(members) > 1 and axes:
-        x = axes[0]
-        rest = [k for k in axes[1:]]
-        groups = [", ".join(f"{k}={m.label.get(k)}" for k in rest) for m in members.values()]
-        plot_sweep([m.label.get(x) for m in members.values()], [m.scalars["fmax"] for m in members.values()],
-                   groups, x, out / "fmax.png")
+    # The grid axes: label keys, in grid order, whose values vary (the seeds are replicates).
+    labels = [m.label for m in members.values()]
+    axes = [k for k in labels[0] if k != "seed" and len({str(lab.get(k)) for lab in labels}) > 1]
+    axes.sort(key=lambda k: not all(isinstance(lab.get(k), (int, float)) for lab in labels))  # numeric x first
+    if axes and all(isinstance(lab.get(axes[0]), (int, float)) for lab in labels):
+        groups = [", ".join(f"{k}={lab.get(k)}" for k in axes[1:]) for lab in labels]
+        plot_sweep([lab.get(axes[0]) for lab in labels], [m.scalars["fmax"] for m in members.values()],
+                   groups, axes[0], out / "fmax.png")
     print(f"wrote the figures of {len(members)} member(s) in {out}")
     return 0
 
@@ -145,10 +145,9 @@ def _cmd_export(args) -> int:
     for key, m in _selected(args.results, args.member).items():
         res, tess = m.as_result(), m.tessellation()
         rotation = _rotation_matrices(res.rotation)
-        frags_label = m.fragment_label
         write_vtu(out / f"{key}_cells.vtu", cells_mesh(tess, res.displacement, rotation,
                                                        cell_data={"displacement": res.displacement,
-                                                                  "fragment": frags_label}))
+                                                                  "fragment": m.fragment_label}))
         _write_crack_series(tess, res, out, key, args.frames)
     print(f"wrote {out}: per member the final cells (KEY_cells.vtu) and the crack growth as a ParaView "
           "time series (KEY_crack.pvd)")
