@@ -12,6 +12,7 @@ from ._analysis import (Fragments, classify_pattern, crack_surface, damage_zone_
                         percolation)
 from ._domain import Box, Polytope, Prism
 from ._ensemble import Member, simulate_ensemble
+from ._gradients import EnsembleSensitivity, FmaxObjective, Sensitivity, ensemble_fmax_and_grad, fmax_and_grad
 from ._params import Params
 from ._scene import Scene, Solver, Wall
 from ._seeds import random_seeds
@@ -23,17 +24,22 @@ __version__ = "0.1.0"
 
 __all__ = [
     "Box",
+    "EnsembleSensitivity",
+    "FmaxObjective",
     "Fragments",
     "Member",
     "classify_pattern",
     "crack_surface",
     "damage_zone_width",
+    "ensemble_fmax_and_grad",
+    "fmax_and_grad",
     "fragments",
     "percolation",
     "Params",
     "Polytope",
     "Prism",
     "Result",
+    "Sensitivity",
     "Scene",
     "Solver",
     "State",

@@ -106,7 +106,8 @@ def contact_geometry(model, params, scene, displacement, rotation, bond_frame, t
         face_frame=jnp.transpose(frame, (1, 2, 0)),
         face_ang=jnp.transpose(ang, (2, 3, 4, 0, 1)),
         face_gap=face_gap,
-        face_rho=model.jacobi_step / face_d,
+        # A padded face has no points (face_d = 0): a finite step keeps reverse mode NaN-free.
+        face_rho=model.jacobi_step / jnp.where(points > 0, face_d, 1.0),
         face_mask=model.face_mask,
         wall_frame=jnp.transpose(wall_frame, (1, 2, 0)),
         wall_ang=jnp.transpose(wall_ang, (1, 2, 0)),
