@@ -48,7 +48,7 @@ from ._simulate import cast_params, check_loading, prepare_host, steps_per_recor
 from ._state import initial_state
 
 __all__ = ["FmaxObjective", "Sensitivity", "EnsembleSensitivity", "fmax_and_grad", "ensemble_fmax_and_grad",
-           "smooth_max"]
+           "forward_program", "reverse_program", "smooth_max"]
 
 _FIELDS = tuple(f.name for f in dataclasses.fields(Params))
 _PER_BOND = ("k_n", "k_t", "sigma_n", "sigma_t", "damping")
@@ -189,6 +189,30 @@ def _check_request(wrt, mode, per_bond):
         raise ValueError("per-bond derivatives need mode='reverse' (one tangent per bond in forward mode)")
 
 
+def forward_program(objective: FmaxObjective, wrt):
+    """``f(params) -> ((Fmax_s [M], Fmax [M]), (dFmax_s/dp [len(wrt), M], ...))``: one
+    tangent per field of ``wrt``, vmapped, carried with one forward run."""
+    def run(base):
+        zero = jax.tree_util.tree_map(jnp.zeros_like, base)
+        tangents = [zero.replace(**{k: jnp.ones_like(getattr(base, k))}) for k in wrt]
+        stacked = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *tangents)
+        # The members are independent: a tangent of ones on every member gives each its own slope.
+        return jax.vmap(lambda t: jax.jvp(objective, (base,), (t,)), out_axes=((None, None), (0, 0)))(stacked)
+
+    return run
+
+
+def reverse_program(objective: FmaxObjective):
+    """``f(params) -> ((sum Fmax_s, (Fmax_s [M], Fmax [M])), dFmax_s/dparams)``: one backward
+    pass (checkpointed if the objective was built with ``remat``)."""
+    def total(p):
+        value, hard = objective(p)
+        # The members are independent: the gradient of the sum is each one's own.
+        return jnp.sum(value), (value, hard)
+
+    return jax.value_and_grad(total, has_aux=True)
+
+
 def ensemble_fmax_and_grad(members, wrt=("sigma_n", "k_n", "mu_walls"), mode: str = "forward", per_bond=(),
                            temperature: float = 0.01, n_records: int | None = None, stop_after_peak: float = 0.8,
                            dt=None, record_interval: float = 2e-5) -> EnsembleSensitivity:
@@ -221,21 +245,11 @@ def ensemble_fmax_and_grad(members, wrt=("sigma_n", "k_n", "mu_walls"), mode: st
                               temperature=temperature, per_bond=per_bond, remat=mode == "reverse")
     base = objective.params
     if mode == "forward":
-        zero = jax.tree_util.tree_map(jnp.zeros_like, base)
-        tangents = [zero.replace(**{k: jnp.ones_like(getattr(base, k))}) for k in wrt]
-        stacked = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *tangents)
-        # The members are independent: a tangent of ones on every member gives each its own slope.
-        jvp = jax.jit(jax.vmap(lambda t: jax.jvp(objective, (base,), (t,)), out_axes=((None, None), (0, 0))))
-        (value, hard), (slopes, _) = jvp(stacked)
+        (value, hard), (slopes, _) = jax.jit(forward_program(objective, wrt))(base)
         slopes = np.asarray(slopes)
         grads = [{k: float(slopes[i, j]) for i, k in enumerate(wrt)} for j in range(len(members))]
     else:
-        def total(p):
-            value, hard = objective(p)
-            # The members are independent: the gradient of the sum is each one's own.
-            return jnp.sum(value), (value, hard)
-
-        (_, (value, hard)), g = jax.jit(jax.value_and_grad(total, has_aux=True))(base)
+        (_, (value, hard)), g = jax.jit(reverse_program(objective))(base)
         grads = []
         for j, n in enumerate(objective.n_bonds):
             def member_grad(k, j=j, n=n):
