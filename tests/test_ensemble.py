@@ -1,5 +1,6 @@
 """Ensembles: members batched, padded, vmapped and sharded equal their single runs."""
 
+import dataclasses
 import json
 import pathlib
 import socket
@@ -29,6 +30,17 @@ def test_members_equal_their_single_runs():
     # iteration, and the redundant rigid contact network amplifies that: 0.3-5e-12 after
     # 100 steps here, ~1e-5 on Fmax after 2000 (benchmarks/RESULTS.md, ensembles).
     assert max_difference(results, ms) < 1e-11
+
+
+def test_members_of_the_regular_model_equal_their_single_runs_to_1e_12():
+    # With compliant contacts and Jacobi the dynamics does not amplify round-off (see
+    # jaxcrush/_gradients.py): the same members, padded and vmapped, equal their single runs
+    # to 3e-14 after 100 steps, 1.0e-12 after 1050 (rigid contacts: 0.3-5e-12 after 100).
+    ms = [dataclasses.replace(m, scene=m.scene.replace(contact_stiffness=100.0, solver=jc.Solver(method="jacobi",
+                                                                                               max_iter=30)))
+          for m in members(3)]
+    results = jc.simulate_ensemble(ms, batch_size=3, **CONTROL)
+    assert max_difference(results, ms) < 1e-12
 
 
 def test_sharded_over_two_host_devices_equals_single_runs():
