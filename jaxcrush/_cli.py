@@ -11,7 +11,7 @@ import time
 import numpy as np
 
 from ._analysis import classify_pattern, crack_surface, damage_zone_width, fragments, percolation
-from ._export import cells_mesh, write_vtu
+from ._export import cells_mesh, write_mesh
 from ._plot import plot_broken_bonds, plot_force_displacement
 from ._scene import Scene
 from ._simulate import simulate
@@ -70,10 +70,10 @@ def _write_member_outputs(tess, res, out: pathlib.Path, prefix: str = "") -> Non
     plot_broken_bonds(tess, res, out / f"{prefix}broken_bonds.png")
     frags = fragments(tess, res.bond_break_step < 0)
     rotation = _rotation_matrices(res.rotation)
-    write_vtu(out / f"{prefix}cells.vtu", cells_mesh(tess, res.displacement, rotation,
+    write_mesh(out / f"{prefix}cells.vtu", cells_mesh(tess, res.displacement, rotation,
                                                      cell_data={"displacement": res.displacement,
                                                                 "fragment": frags.label}))
-    write_vtu(out / f"{prefix}crack.vtu", crack_surface(tess, res.bond_break_step, res.bond_break_mode, res.dt))
+    write_mesh(out / f"{prefix}crack.vtu", crack_surface(tess, res.bond_break_step, res.bond_break_mode, res.dt))
 
 
 def _cmd_sweep(args) -> int:
@@ -145,28 +145,34 @@ def _cmd_export(args) -> int:
     for key, m in _selected(args.results, args.member).items():
         res, tess = m.as_result(), m.tessellation()
         rotation = _rotation_matrices(res.rotation)
-        write_vtu(out / f"{key}_cells.vtu", cells_mesh(tess, res.displacement, rotation,
-                                                       cell_data={"displacement": res.displacement,
-                                                                  "fragment": m.fragment_label}))
-        _write_crack_series(tess, res, out, key, args.frames)
-    print(f"wrote {out}: per member the final cells (KEY_cells.vtu) and the crack growth as a ParaView "
-          "time series (KEY_crack.pvd)")
+        write_mesh(out / f"{key}_cells.{args.format}",
+                   cells_mesh(tess, res.displacement, rotation,
+                              cell_data={"displacement": res.displacement, "fragment": m.fragment_label}))
+        _write_crack_series(tess, res, out, key, args.frames, args.format)
+    series = "KEY_crack.pvd over VTU files" if args.format == "vtu" else "KEY_crack.xdmf with KEY_crack.h5"
+    print(f"wrote {out}: per member the final cells (KEY_cells.{args.format}) and the crack growth as a "
+          f"ParaView time series ({series})")
     return 0
 
 
-def _write_crack_series(tess, res, out, key, frames: int) -> None:
-    """Every interior face with a ``broken`` flag at ``frames`` record times: VTU files and a
-    ``.pvd`` collection that ParaView reads as a time series."""
+def _write_crack_series(tess, res, out, key, frames: int, fmt: str) -> None:
+    """Every interior face with a ``broken`` flag at ``frames`` record times: one XDMF time
+    series (``fmt="xdmf"``), or VTU files and a ``.pvd`` collection (``fmt="vtu"``)."""
     from ._export import faces_mesh
+    from ._xdmf import write_xdmf
 
     times = res.time[np.unique(np.linspace(0, len(res.time) - 1, max(1, frames)).round().astype(int))]
     break_time = np.where(res.bond_break_step >= 0, res.bond_break_step * res.dt, np.inf)
+    broken = (break_time[None, :] <= times[:, None]).astype(np.int8)  # [n_times, n_faces]
+    if fmt == "xdmf":
+        mesh = faces_mesh(tess, cell_data={"break_mode": res.bond_break_mode})
+        order = np.concatenate(mesh.cell_data["face_id"])  # faces_mesh groups faces by vertex count
+        write_xdmf(out / f"{key}_crack.xdmf", mesh, times, {"broken": broken[:, order]})
+        return
     entries = []
     for i, t in enumerate(times):
         name = f"{key}_crack_{i:04d}.vtu"
-        mesh = faces_mesh(tess, cell_data={"broken": (break_time <= t).astype(np.int8),
-                                           "break_mode": res.bond_break_mode})
-        write_vtu(out / name, mesh)
+        write_mesh(out / name, faces_mesh(tess, cell_data={"broken": broken[i], "break_mode": res.bond_break_mode}))
         entries.append(f'    <DataSet timestep="{t:.9g}" file="{name}"/>')
     (out / f"{key}_crack.pvd").write_text(
         '<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1">\n  <Collection>\n'
@@ -230,10 +236,12 @@ def main(argv=None) -> int:
     pl.add_argument("--member", default=None, help="one member's key (default: all)")
     pl.add_argument("--out", default="plots", help="output directory")
     pl.set_defaults(func=_cmd_plot)
-    ex = sub.add_parser("export", help="VTU files for ParaView: final cells, crack growth time series")
+    ex = sub.add_parser("export", help="files for ParaView: final cells, crack growth time series")
     ex.add_argument("results", help="an HDF5 store")
     ex.add_argument("--member", default=None, help="one member's key (default: all)")
     ex.add_argument("--frames", type=int, default=20, help="time steps of the crack series")
+    ex.add_argument("--format", choices=["vtu", "xdmf"], default="vtu",
+                    help="VTU files + .pvd, or XDMF 3 + HDF5 (one file pair per series)")
     ex.add_argument("--out", default="export", help="output directory")
     ex.set_defaults(func=_cmd_export)
     inf = sub.add_parser("info", help="the grain, dt, steps, memory and run-time estimate of a run, before it")

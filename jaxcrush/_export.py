@@ -1,11 +1,14 @@
-"""Meshes for ParaView through meshio: cells as VTK polyhedra, faces as polygons."""
+"""Meshes for ParaView: cells as polyhedra, faces as polygons; VTU through meshio, XDMF (with
+time series) through ``_xdmf``."""
 
 from __future__ import annotations
 
 import meshio
 import numpy as np
 
-__all__ = ["cells_mesh", "faces_mesh", "write_vtu"]
+from ._xdmf import write_xdmf
+
+__all__ = ["cells_mesh", "faces_mesh", "write_mesh"]
 
 
 def cells_mesh(tess, displacement=None, rotation=None, cell_data=None) -> meshio.Mesh:
@@ -77,10 +80,16 @@ def faces_mesh(tess, faces=None, cell_data=None) -> meshio.Mesh:
     return meshio.Mesh(points, cells, cell_data={k: np.split(np.asarray(v)[order], split) for k, v in data.items()})
 
 
-def write_vtu(path, mesh: meshio.Mesh, **options) -> None:
-    """Write ``mesh`` to ``path`` (the format from the suffix, e.g. .vtu or .xdmf); ``options``
-    go to ``meshio.write`` (e.g. ``binary=False`` for a readable VTU)."""
-    meshio.write(str(path), mesh, **options)
+def write_mesh(path, mesh: meshio.Mesh, **options) -> None:
+    """Write ``mesh`` to ``path``, the format from the suffix: ``.xdmf`` (XDMF 3 + HDF5, with
+    polygons and polyhedra, see ``write_xdmf``) or any meshio format (e.g. ``.vtu``; ``options``
+    go to ``meshio.write``, e.g. ``binary=False`` for a readable VTU)."""
+    if str(path).endswith(".xdmf"):
+        if options:
+            raise ValueError(f"write_mesh: options {sorted(options)} apply to meshio formats, not .xdmf")
+        write_xdmf(path, mesh)
+    else:
+        meshio.write(str(path), mesh, **options)
 
 
 def _cell_face_indices(tess) -> list[list[np.ndarray]]:

@@ -98,7 +98,17 @@ def test_cli_sweep_plot_export(tmp_path, monkeypatch):
     last = meshio.read(tmp_path / "e" / "m00001_crack_0002.vtu")
     broken = np.concatenate(last.cell_data["broken"])
     _, members = read_store("s.h5")
-    assert broken.sum() == (members["m00001"].final["bond_break_step"] >= 0).sum()
+    n_broken = (members["m00001"].final["bond_break_step"] >= 0).sum()
+    assert broken.sum() == n_broken
+    # The same series as one XDMF file pair: three times, the last with every broken bond.
+    assert main(["export", "s.h5", "--member", "m00001", "--frames", "3", "--format", "xdmf", "--out", "x"]) == 0
+    from _xdmf_reader import read_xdmf
+
+    series = read_xdmf(tmp_path / "x" / "m00001_crack.xdmf")
+    assert len(series) == 3 and series[-1][3]["broken"].sum() == n_broken
+    assert [t for t, *_ in series] == sorted(t for t, *_ in series)
+    [(_, _, cells, _)] = read_xdmf(tmp_path / "x" / "m00001_cells.xdmf")
+    assert len(cells) == 24
     (tmp_path / "bad.toml").write_text("[grain]\ncels = 24\n")
     assert main(["sweep", "bad.toml"]) == 2
     assert not (tmp_path / "sweep.h5").exists()
