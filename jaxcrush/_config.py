@@ -13,7 +13,8 @@ all lists, in the order of the keys below (``seed`` varies fastest). ::
     [scene]
     kind = "diametral"  # "diametral", "three_contacts" or "four_contacts"
     alpha_deg = 0.0     # lateral-contact half angle (three/four contacts), degrees
-    gap = 0.0           # lateral walls shifted away (units of d)
+    gap = 0.0           # lateral walls shifted away, in units of gap_unit
+    gap_unit = "d"      # "d", or "zeta0": the top displacement at the unshifted run's peak
     case = "A"          # "A" or "B" (or ["A", "B"])
     dtype = "float64"
     # any other Scene field: bond_damping, bond_forces, points_per_face, contact_stiffness,
@@ -53,7 +54,7 @@ SCHEMA = {
     "grain": {"cells": (int, 300, True), "seed": (int, 0, True), "thickness": (_NUMBER, 0.5, False)},
     "scene": {
         "kind": (str, "diametral", True), "alpha_deg": (_NUMBER, 0.0, True), "gap": (_NUMBER, 0.0, True),
-        "case": (str, "A", True), "dtype": (str, "float64", False),
+        "gap_unit": (str, "d", True), "case": (str, "A", True), "dtype": (str, "float64", False),
         **{k: ((str, int, float), None, True) for k in _SCENE_FIELDS},
         **{f"solver_{k}": ((str, int, float), None, True) for k in _SOLVER_FIELDS},
     },
@@ -170,7 +171,7 @@ def expand(cfg: dict) -> list[MemberSpec]:
 def _build(point, cfg):
     get = {k: v for (s, k), v in point.items() if s == "scene"}
     kind, case = get.pop("kind"), get.pop("case")
-    alpha, gap = math.radians(get.pop("alpha_deg")), get.pop("gap")
+    alpha, gap, gap_unit = math.radians(get.pop("alpha_deg")), get.pop("gap"), get.pop("gap_unit")
     solver = {k[len("solver_"):]: get.pop(k) for k in list(get) if k.startswith("solver_")}
     where = f"scene at {_describe(point)}"
     try:
@@ -182,9 +183,9 @@ def _build(point, cfg):
                 raise ValueError("the diametral scene takes no alpha_deg or gap (use three_contacts)")
             scene = Scene.diametral(case, **extra)
         elif kind == "three_contacts":
-            scene = Scene.three_contacts(alpha, case, gap, **extra)
+            scene = Scene.three_contacts(alpha, case, gap, gap_unit, **extra)
         else:
-            scene = Scene.four_contacts(alpha, case, gap, **extra)
+            scene = Scene.four_contacts(alpha, case, gap, gap_unit, **extra)
         params = Params.for_case(case, **{k: v for (s, k), v in point.items() if s == "params"})
         params.check(scene)
     except (ValueError, TypeError) as err:

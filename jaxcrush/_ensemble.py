@@ -11,7 +11,8 @@ smallest of its members' (``dt_safety`` x each member's stability limit), and on
 interval in steps. A member's ``wall_time`` is the time from its batch's start to its own
 stop (compile apart). A member's ``Result`` equals
 ``simulate(member.tessellation, member.scene, member.params, dt=result.dt)`` (``benchmarks``
-and ``tests/test_ensemble.py`` measure how closely).
+and ``tests/test_ensemble.py`` measure how closely). Members whose walls are shifted in units
+of zeta0 run after an ensemble of their unshifted scenes, which gives each its zeta0.
 """
 
 from __future__ import annotations
@@ -26,11 +27,11 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from ._model import capacities, pad_model, to_device
-from ._params import Params
+from ._params import Params, stack_params
 from ._records import run_records
 from ._scene import Scene, Wall
 from ._simulate import (Result, RunTracker, cast_params, check_loading, check_run_control, prepare_host,
-                        steps_per_record)
+                        steps_per_record, zeta0_of)
 from ._state import initial_state
 
 __all__ = ["Member", "simulate_ensemble", "batch_key"]
@@ -93,12 +94,22 @@ def simulate_ensemble(members: Sequence[Member], *, batch_size: int | None = Non
     for i, m in enumerate(members):
         try:
             check_loading(m.scene)
-            host, params, info = prepare_host(m.tessellation, m.scene, m.params, dt=dt, dt_safety=dt_safety)
+            host, params, info = prepare_host(m.tessellation, m.scene.unshifted(), m.params, dt=dt,
+                                              dt_safety=dt_safety)
         except ValueError as err:
             raise ValueError(f"ensemble member {i} ({m.label or 'no label'}): {err}") from None
         members[i] = dataclasses.replace(m, params=params)
         limits.append(info["dt_limit"])
         caps.append(capacities(host))
+    control = dict(dt=dt, dt_safety=dt_safety, max_displacement=max_displacement, stop_after_peak=stop_after_peak,
+                   record_interval=record_interval, records_per_chunk=records_per_chunk, max_steps=max_steps)
+    zeta0 = _zeta0s(members, dict(control, batch_size=batch_size, devices=devices, progress=progress))
+    for i in np.flatnonzero(np.isfinite(zeta0)):
+        # The shifted scene may have other wall candidates than the unshifted one: rebuild.
+        members[i] = dataclasses.replace(members[i], scene=members[i].scene.with_zeta0(float(zeta0[i])))
+        host, _, info = prepare_host(members[i].tessellation, members[i].scene, members[i].params, dt=dt,
+                                     dt_safety=dt_safety)
+        limits[i], caps[i] = info["dt_limit"], capacities(host)
 
     groups: dict = {}
     for i, m in enumerate(members):
@@ -118,6 +129,7 @@ def simulate_ensemble(members: Sequence[Member], *, batch_size: int | None = Non
             done = _run_batch(program, [members[i] for i in batch], length, group_caps, group_dt,
                               max_displacement, stop_after_peak, max_steps)
             for j, result in done:
+                result = dataclasses.replace(result, zeta0=float(zeta0[batch[j]]))
                 results[batch[j]] = result
                 if on_result is not None:
                     on_result(batch[j], result)
@@ -126,6 +138,29 @@ def simulate_ensemble(members: Sequence[Member], *, batch_size: int | None = Non
     if bar is not None:
         bar.close()
     return results
+
+
+def _zeta0s(members: list[Member], options: dict) -> np.ndarray:
+    """``[len(members)]`` zeta0 of each member whose scene has wall gaps in units of zeta0 (nan
+    for the others): the delta_crit of its unshifted scene, run as an ensemble first, once for
+    members that share the tessellation, unshifted scene and params."""
+    out = np.full(len(members), np.nan)
+    bases: dict = {}
+    for i, m in enumerate(members):
+        if m.scene.gaps_in_zeta0:
+            key = (id(m.tessellation), m.scene.unshifted(),
+                   tuple(np.asarray(getattr(m.params, f.name)).tobytes() for f in dataclasses.fields(m.params)))
+            bases.setdefault(key, []).append(i)
+    if not bases:
+        return out
+    runs = [Member(members[index[0]].tessellation, key[1], members[index[0]].params,
+                   {**members[index[0]].label, "zeta0_of": "unshifted"}) for key, index in bases.items()]
+    for index, base in zip(bases.values(), simulate_ensemble(runs, **options)):
+        try:
+            out[index] = zeta0_of(base)
+        except ValueError as err:
+            raise ValueError(f"ensemble member {index[0]} ({members[index[0]].label or 'no label'}): {err}") from None
+    return out
 
 
 class _Program:
@@ -162,7 +197,7 @@ def _run_batch(program, members, length, caps, dt, max_displacement, stop_after_
     n_bonds = [m.tessellation.n_faces for m in members] + [members[-1].tessellation.n_faces] * fill
     dtype = jnp.dtype(scene.dtype)
     model = to_device(jax.tree_util.tree_map(lambda *xs: np.stack(xs), *(hosts + [hosts[-1]] * fill)), dtype)
-    params = cast_params(_stack_params(params, n_bonds, caps["n_bonds"]), dtype)
+    params = cast_params(stack_params(params, n_bonds, caps["n_bonds"]), dtype)
     state = jax.vmap(lambda m: initial_state(m, scene))(model)
     # Every array (records included) has the member axis first: shard it over the devices.
     model, params, state = _to_global((model, params, state), program.sharding)
@@ -203,19 +238,6 @@ def _fetch(tree):
     from jax.experimental import multihost_utils
 
     return multihost_utils.process_allgather(tree, tiled=True)
-
-
-def _stack_params(params: list[Params], n_bonds: list[int], capacity: int) -> Params:
-    """Params of a batch on a leading member axis; per-bond fields padded to ``capacity``
-    (with 1, harmless on the broken padded bonds)."""
-    def stack(*values):
-        arrays = [np.asarray(v, dtype=float) for v in values]
-        if all(a.ndim == 0 for a in arrays):
-            return np.stack(arrays)
-        return np.stack([np.pad(np.broadcast_to(a, (n,)), (0, capacity - n), constant_values=1.0)
-                         for a, n in zip(arrays, n_bonds)])
-
-    return jax.tree_util.tree_map(stack, *params)
 
 
 def _progress(enabled, total):

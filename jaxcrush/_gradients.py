@@ -40,11 +40,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._ensemble import Member, _stack_params, batch_key, simulate_ensemble
+from ._ensemble import Member, batch_key, simulate_ensemble
 from ._model import stack_models, to_device
-from ._params import Params
+from ._params import Params, stack_params
 from ._records import run_records
-from ._simulate import cast_params, check_loading, prepare_host, steps_per_record
+from ._simulate import (cast_params, check_dt_safety, check_loading, choose_dt, host_model, steps_per_record,
+                        with_time_step)
 from ._state import initial_state
 
 __all__ = ["FmaxObjective", "Sensitivity", "EnsembleSensitivity", "fmax_and_grad", "ensemble_fmax_and_grad",
@@ -122,15 +123,18 @@ class FmaxObjective:
             if batch_key(m.scene) != scene:
                 raise ValueError(f"member {i} ({m.label or 'no label'}): its scene compiles another step than "
                                  "member 0's (only wall geometry may differ); differentiate such groups apart")
-        def build(i, m, dt):
+        check_dt_safety(dt_safety)
+        built = []
+        for i, m in enumerate(members):
             try:
-                return prepare_host(m.tessellation, m.scene, m.params, dt=dt, dt_safety=dt_safety)
+                built.append(host_model(m.tessellation, m.scene, m.params))
+                if dt is not None:
+                    choose_dt(dt, dt_safety, built[-1][2]["dt_limit"])
             except ValueError as err:
                 raise ValueError(f"member {i} ({m.label or 'no label'}): {err}") from None
-
         if dt is None:
-            dt = dt_safety * min(build(i, m, None)[2]["dt_limit"] for i, m in enumerate(members))
-        built = [build(i, m, dt) for i, m in enumerate(members)]
+            dt = dt_safety * min(info["dt_limit"] for _, _, info in built)
+        hosts = [with_time_step(h, m.scene, p, info, dt)[0] for (h, p, info), m in zip(built, members)]
         params = [p for _, p, _ in built]
         members = [dataclasses.replace(m, params=p) for m, p in zip(members, params)]
         self.runs = None
@@ -144,7 +148,7 @@ class FmaxObjective:
         self.scene, self.dt, self.n_records, self.temperature = scene, float(dt), n_records, temperature
         self.record_every = steps_per_record(record_interval, max(float(np.max(p.velocity)) for p in params), dt)
         self.n_bonds = [m.tessellation.n_faces for m in members]
-        self.model = to_device(stack_models([h for h, _, _ in built]), dtype)
+        self.model = to_device(stack_models(hosts), dtype)
         self.loading = jnp.asarray([check_loading(m.scene) for m in members])
         self.state = jax.vmap(lambda m: initial_state(m, scene))(self.model)
         self.per_bond = tuple(per_bond)
@@ -157,7 +161,7 @@ class FmaxObjective:
         capacity = self.model.bond_length.shape[1]
         params = [p.replace(**{k: np.broadcast_to(np.asarray(getattr(p, k), float), (n,)) for k in self.per_bond})
                   for p, n in zip(params, self.n_bonds)]
-        return cast_params(_stack_params(params, self.n_bonds, capacity), jnp.dtype(self.scene.dtype))
+        return cast_params(stack_params(params, self.n_bonds, capacity), jnp.dtype(self.scene.dtype))
 
     def _evaluate(self, params):
         def one(model, p, state, loading):

@@ -97,6 +97,9 @@ def build_model(tess, scene, dt: float = 1.0, jacobi_step: float = 1.0) -> Model
     face_arm = np.stack([pts - centroid[cells[:, 0]][:, None], pts - centroid[cells[:, 1]][:, None]], axis=2)
     face_arm = np.where(pmask[:, :, None, None], face_arm, 0.0)
 
+    if scene.gaps_in_zeta0:
+        raise ValueError("the scene has wall gaps in units of zeta0: run it through simulate or "
+                         "simulate_ensemble (which find zeta0), or convert them with scene.with_zeta0(zeta0)")
     w_cell, w_index, w_arm, w_gap = [], [], [], []
     for i, wall in enumerate(scene.walls):
         c, x, g = wall_candidates(tess, np.array(wall.normal), wall.gap, scene.wall_window)

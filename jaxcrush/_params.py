@@ -7,7 +7,7 @@ import dataclasses
 import jax
 import numpy as np
 
-__all__ = ["Params"]
+__all__ = ["Params", "stack_params"]
 
 
 @jax.tree_util.register_dataclass
@@ -97,3 +97,16 @@ class Params:
 
 def _show(value: np.ndarray) -> str:
     return f"{float(value):g}" if value.ndim == 0 else f"an array with range [{value.min():g}, {value.max():g}]"
+
+
+def stack_params(params: list[Params], n_bonds: list[int], capacity: int) -> Params:
+    """Params of a batch on a leading member axis; per-bond fields padded to ``capacity``
+    (with 1, harmless on the broken padded bonds)."""
+    def stack(*values):
+        arrays = [np.asarray(v, dtype=float) for v in values]
+        if all(a.ndim == 0 for a in arrays):
+            return np.stack(arrays)
+        return np.stack([np.pad(np.broadcast_to(a, (n,)), (0, capacity - n), constant_values=1.0)
+                         for a, n in zip(arrays, n_bonds)])
+
+    return jax.tree_util.tree_map(stack, *params)

@@ -15,6 +15,7 @@ __all__ = ["Wall", "Solver", "Scene"]
 _CASES = ("A", "B")
 _METHODS = ("jacobi", "apgd")
 _DTYPES = ("float32", "float64")
+_GAP_UNITS = ("d", "zeta0")
 _POINTS = (1, 3, 4, 0)
 _BOND_FORCES = ("energy", "points")
 _CONTACT_LAWS = ("gap", "velocity")
@@ -32,13 +33,18 @@ class Wall:
             (at the domain's support plane) unless ``gap`` > 0.
         moving: the wall moves along ``normal`` (into the grain) at ``Params.velocity``;
             otherwise it is fixed.
-        gap: initial shift of the wall away from the grain, in units of d.
+        gap: initial shift of the wall away from the grain, in units of ``gap_unit``.
+        gap_unit: ``"d"`` (the grain's diameter) or ``"zeta0"``: the top-wall displacement at
+            the force peak of the same run with every such wall touching, which ``simulate``
+            and ``simulate_ensemble`` find by running that unshifted scene first (the paper's
+            shifted 4-contact test).
     """
 
     name: str
     normal: tuple[float, float, float]
     moving: bool = False
     gap: float = 0.0
+    gap_unit: str = "d"
 
     def __post_init__(self):
         n = tuple(float(x) for x in self.normal)
@@ -50,6 +56,10 @@ class Wall:
         object.__setattr__(self, "normal", tuple(x / length for x in n))
         if not (math.isfinite(self.gap) and self.gap >= 0):
             raise ValueError(f"wall {self.name!r}: gap must be a finite number >= 0, got {self.gap!r}")
+        if self.gap_unit not in _GAP_UNITS:
+            raise ValueError(f"wall {self.name!r}: gap_unit must be one of {_GAP_UNITS}, got {self.gap_unit!r}")
+        if self.gap_unit == "zeta0" and self.moving:
+            raise ValueError(f"wall {self.name!r}: a moving wall defines zeta0 and cannot be shifted by it")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -213,7 +223,8 @@ class Scene:
         return cls(walls=walls, **{**case_terms(case), **overrides})
 
     @classmethod
-    def three_contacts(cls, alpha: float, case: str = "A", gap: float = 0.0, **overrides) -> "Scene":
+    def three_contacts(cls, alpha: float, case: str = "A", gap: float = 0.0, gap_unit: str = "d",
+                       **overrides) -> "Scene":
         """Three contacts (the paper's drop-weight geometry): the top wall (moving in -y) and
         two fixed lateral walls ``"right"`` and ``"left"`` touching the prism at
         ``(+-R sin alpha, -R cos alpha)``, their normals pointing at the axis.
@@ -222,20 +233,23 @@ class Scene:
             alpha: half angle between the lateral contacts, in [0, pi/2) (radians); at 0 both
                 lateral walls are the bottom plane (the diametral test with the bottom force
                 split between them).
-            gap: lateral walls shifted away from the grain by this distance (units of d).
+            gap: lateral walls shifted away from the grain by this distance, in units of
+                ``gap_unit`` (``"d"`` or ``"zeta0"``, see ``Wall``).
         """
         _check_alpha(alpha, 0.0, "three_contacts")
-        walls = (Wall("top", (0.0, -1.0, 0.0), moving=True),) + _laterals(alpha, gap)
+        walls = (Wall("top", (0.0, -1.0, 0.0), moving=True),) + _laterals(alpha, gap, gap_unit)
         return cls(walls=walls, **{**case_terms(case), **overrides})
 
     @classmethod
     def four_contacts(cls, alpha: float = math.pi / 4, case: str = "A", gap: float = 0.0,
-                      **overrides) -> "Scene":
+                      gap_unit: str = "d", **overrides) -> "Scene":
         """Four contacts: top (moving), bottom (fixed) and the two lateral walls of
-        ``three_contacts`` at ``alpha`` in (0, pi/2), optionally shifted away by ``gap`` (units
-        of d; the paper shifts them by zeta0, the top displacement at the unshifted peak)."""
+        ``three_contacts`` at ``alpha`` in (0, pi/2), optionally shifted away by ``gap`` in
+        units of ``gap_unit``: ``"d"``, or ``"zeta0"`` as in the paper (the top displacement at
+        the peak of the unshifted run, found by running it first)."""
         _check_alpha(alpha, None, "four_contacts")
-        walls = (Wall("top", (0.0, -1.0, 0.0), moving=True), Wall("bottom", (0.0, 1.0, 0.0))) + _laterals(alpha, gap)
+        walls = ((Wall("top", (0.0, -1.0, 0.0), moving=True), Wall("bottom", (0.0, 1.0, 0.0)))
+                 + _laterals(alpha, gap, gap_unit))
         return cls(walls=walls, **{**case_terms(case), **overrides})
 
     def replace(self, **changes) -> "Scene":
@@ -244,6 +258,23 @@ class Scene:
     @property
     def wall_names(self) -> tuple[str, ...]:
         return tuple(w.name for w in self.walls)
+
+    @property
+    def gaps_in_zeta0(self) -> bool:
+        """Some wall's gap is in units of zeta0: a run of this scene needs ``unshifted()`` first."""
+        return any(w.gap_unit == "zeta0" for w in self.walls)
+
+    def unshifted(self) -> "Scene":
+        """The scene that defines zeta0: every wall shifted in units of zeta0 touching."""
+        return self.replace(walls=tuple(dataclasses.replace(w, gap=0.0, gap_unit="d") if w.gap_unit == "zeta0"
+                                        else w for w in self.walls))
+
+    def with_zeta0(self, zeta0: float) -> "Scene":
+        """This scene with the gaps in units of zeta0 converted to d, given ``zeta0`` (in d)."""
+        if not (isinstance(zeta0, (int, float)) and math.isfinite(zeta0) and zeta0 > 0):
+            raise ValueError(f"zeta0 must be a finite number > 0 (units of d), got {zeta0!r}")
+        return self.replace(walls=tuple(dataclasses.replace(w, gap=w.gap * float(zeta0), gap_unit="d")
+                                        if w.gap_unit == "zeta0" else w for w in self.walls))
 
 
 def case_terms(case: str) -> dict:
@@ -265,6 +296,6 @@ def _check_alpha(alpha, low_closed, scene):
         raise ValueError(f"{scene}: alpha must lie in {interval} radians, got {alpha!r}{note}")
 
 
-def _laterals(alpha: float, gap: float) -> tuple[Wall, Wall]:
+def _laterals(alpha: float, gap: float, gap_unit: str) -> tuple[Wall, Wall]:
     s, c = math.sin(alpha), math.cos(alpha)
-    return Wall("right", (-s, c, 0.0), gap=gap), Wall("left", (s, c, 0.0), gap=gap)
+    return Wall("right", (-s, c, 0.0), gap=gap, gap_unit=gap_unit), Wall("left", (s, c, 0.0), gap=gap, gap_unit=gap_unit)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 import time as _time
 
 import jax
@@ -39,6 +40,8 @@ class Result:
         displacement: ``[n_cells, 3]``; rotation: ``[n_cells, 3]`` rotation vectors, at the end.
         status: "max displacement", "force drop", "max steps", "interrupted" or "diverged: ...".
         steps, dt, dt_limit, record_every, wall_time (s, without compile), compile_time (s).
+        scene: the scene run (wall gaps in d); zeta0: the unshifted run's delta_crit when the
+            requested scene had gaps in units of zeta0 (nan otherwise).
     """
 
     time: np.ndarray
@@ -70,6 +73,7 @@ class Result:
     scene: object = None
     params: object = None
     state: object = None
+    zeta0: float = math.nan
 
 
 def rotation_vector(quat: np.ndarray) -> np.ndarray:
@@ -93,23 +97,48 @@ def prepare_host(tessellation, scene, params=None, *, dt=None, dt_safety: float 
     stability limit) and the Jacobi step set: ``(model, params, dt_info)``. A ``dt`` above the
     limit is refused unless ``force_dt``.
     """
-    params = Params.for_case(scene.case) if params is None else params
-    params.check(scene)
+    check_dt_safety(dt_safety)
+    host, params, info = host_model(tessellation, scene, params)
+    dt = choose_dt(dt, dt_safety, info["dt_limit"], force_dt)
+    host, info = with_time_step(host, scene, params, info, dt)
+    return host, params, info
+
+
+def check_dt_safety(dt_safety) -> None:
     if not (0 < dt_safety <= 1):
         raise ValueError(f"dt_safety must lie in (0, 1], got {dt_safety!r}")
+
+
+def host_model(tessellation, scene, params=None):
+    """Validate and build the host model, before a time step is chosen: ``(model, params,
+    info)``, ``info`` with the explicit stability limit ``dt_limit``."""
+    params = Params.for_case(scene.case) if params is None else params
+    params.check(scene)
     host = build_model(tessellation, scene)
     implicit = scene.bond_damping == "implicit"
     info = stability_limit(host, params, scene.bond_tangential, scene.bond_forces == "energy", implicit)
-    limit = info["dt_limit"]
+    return host, params, info
+
+
+def choose_dt(dt, dt_safety: float, limit: float, force_dt: bool = False) -> float:
+    """``dt``, or ``dt_safety * limit`` when None; a ``dt`` above ``limit`` is refused unless
+    ``force_dt``."""
     if dt is None:
-        dt = dt_safety * limit
-    elif not (np.isfinite(dt) and dt > 0):
+        return dt_safety * limit
+    if not (np.isfinite(dt) and dt > 0):
         raise ValueError(f"dt must be a finite number > 0, got {dt!r}")
-    elif dt > limit and not force_dt:
+    if dt > limit and not force_dt:
         raise ValueError(
             f"dt={dt:.4g} is above the explicit stability limit {limit:.4g} (by a factor "
             f"{dt / limit:.3g}); use dt <= {limit:.4g} or pass force_dt=True"
         )
+    return float(dt)
+
+
+def with_time_step(host, scene, params, info, dt: float):
+    """``host`` (from ``host_model``) with the time step ``dt`` and the Jacobi step that
+    goes with it set, and ``info`` with ``dt`` and ``jacobi_lambda_max`` added."""
+    implicit = scene.bond_damping == "implicit"
     dashpots = dict(params=params, tangential=scene.bond_tangential, dt=dt) if implicit else None
     compliance = None
     if scene.contact_stiffness is not None:
@@ -118,8 +147,7 @@ def prepare_host(tessellation, scene, params=None, *, dt=None, dt_safety: float 
         compliance = scene.contact_correction * host.face_mask.sum(axis=1) / (scene.theta * dt**2 * k_face)
     lam = jacobi_lambda_max(host, scene.cell_friction, scene.wall_friction, dashpots, compliance)
     host = host.replace(dt=np.asarray(dt), jacobi_step=np.asarray(scene.solver.relaxation / lam))
-    info = {**info, "dt": float(dt), "jacobi_lambda_max": lam}
-    return host, params, info
+    return host, {**info, "dt": float(dt), "jacobi_lambda_max": lam}
 
 
 def cast_params(params, dtype):
@@ -136,6 +164,18 @@ def check_run_control(max_displacement, stop_after_peak, record_interval, record
         raise ValueError(f"record_interval must be a finite number > 0, got {record_interval!r}")
     if not (isinstance(records_per_chunk, int) and records_per_chunk >= 1):
         raise ValueError(f"records_per_chunk must be an integer >= 1, got {records_per_chunk!r}")
+
+
+def zeta0_of(base: Result) -> float:
+    """zeta0 from the run of an unshifted scene: its delta_crit, once its loading force has
+    passed the peak (fallen 1 % below it); otherwise a ValueError naming what ended the run."""
+    force = base.wall_normal_force[:, check_loading(base.scene)]
+    peak = int(np.argmax(force)) if len(force) else 0
+    if not (base.fmax > 0 and peak < len(force) - 1 and force[-1] < 0.99 * force[peak]):
+        raise ValueError(f"zeta0: the unshifted run ended ({base.status!r}, top displacement "
+                         f"{base.top_displacement[-1] if len(force) else 0:.3g} d) before its force passed a peak; "
+                         "raise max_displacement or max_steps")
+    return float(base.delta_crit)
 
 
 def check_loading(scene) -> int:
@@ -158,7 +198,9 @@ def simulate(tessellation, scene, params=None, *, dt=None, dt_safety: float = 0.
     """Run one loading test of ``tessellation`` under ``scene`` until a stop criterion.
 
     Ctrl-C (``KeyboardInterrupt``) between or during chunks ends the run cleanly: the result
-    of the chunks done, with status "interrupted" (and a checkpoint, if enabled).
+    of the chunks done, with status "interrupted" (and a checkpoint, if enabled). A scene with
+    wall gaps in units of zeta0 first runs ``scene.unshifted()`` (same arguments, no
+    checkpoint); its delta_crit is ``result.zeta0``.
 
     Args:
         params: physical parameters (default: ``Params.for_case(scene.case)``).
@@ -179,6 +221,14 @@ def simulate(tessellation, scene, params=None, *, dt=None, dt_safety: float = 0.
     if not (isinstance(checkpoint_every, int) and checkpoint_every >= 1):
         raise ValueError(f"checkpoint_every must be an integer >= 1, got {checkpoint_every!r}")
     loading = check_loading(scene)
+    if scene.gaps_in_zeta0:
+        control = dict(dt=dt, dt_safety=dt_safety, force_dt=force_dt, max_displacement=max_displacement,
+                       stop_after_peak=stop_after_peak, record_interval=record_interval,
+                       records_per_chunk=records_per_chunk, max_steps=max_steps, progress=progress)
+        zeta0 = zeta0_of(simulate(tessellation, scene.unshifted(), params, **control))
+        result = simulate(tessellation, scene.with_zeta0(zeta0), params, **control, checkpoint=checkpoint,
+                          checkpoint_every=checkpoint_every)
+        return dataclasses.replace(result, zeta0=zeta0)
     model, params, info = prepare(tessellation, scene, params, dt=dt, dt_safety=dt_safety, force_dt=force_dt)
     dev_params = cast_params(params, jnp.dtype(scene.dtype))
     record_every = steps_per_record(record_interval, float(params.velocity), info["dt"])

@@ -31,7 +31,9 @@ __all__ = ["FORMAT", "FORMAT_VERSION", "write_members", "read_store", "StoredMem
 FORMAT = "jaxcrush-results"
 FORMAT_VERSION = 1
 _SCALARS = ("fmax", "delta_crit", "status", "steps", "dt", "dt_limit", "record_every", "wall_time",
-            "compile_time")
+            "compile_time", "zeta0")
+# Scalars added within format version 1, with the value a file written before them means.
+_LATER_SCALARS = {"zeta0": np.nan}
 
 
 @dataclasses.dataclass
@@ -195,7 +197,7 @@ def read_store(path, members: bool = True):
 
 
 def _read_member(key, g) -> StoredMember:
-    scalars = {k: g.attrs[k] for k in _SCALARS}
+    scalars = {k: g.attrs[k] if k in g.attrs or k not in _LATER_SCALARS else _LATER_SCALARS[k] for k in _SCALARS}
     scalars["status"] = str(scalars["status"])
     return StoredMember(
         key=key,

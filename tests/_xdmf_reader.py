@@ -7,7 +7,6 @@ import pathlib
 import xml.etree.ElementTree as ET
 
 import h5py
-import numpy as np
 
 
 def _data(item, base):

@@ -39,6 +39,12 @@ def test_grid_order_and_labels():
     assert [(s.label["alpha_deg"], s.seed) for s in specs] == [(0.0, 0), (0.0, 1), (30.0, 0), (30.0, 1)]
     assert [s.key for s in specs] == ["m00000", "m00001", "m00002", "m00003"]
     assert specs[2].scene.walls[1].normal[0] == pytest.approx(-0.5)
+    shifted = expand(parse_config({"scene": {"kind": "four_contacts", "alpha_deg": 45.0, "gap": [0.1, 1.0],
+                                             "gap_unit": "zeta0"}}))
+    assert [[(w.gap, w.gap_unit) for w in s.scene.walls[2:]] for s in shifted] == [[(0.1, "zeta0")] * 2,
+                                                                                    [(1.0, "zeta0")] * 2]
+    with pytest.raises(ValueError, match=r"gap_unit must be one of \('d', 'zeta0'\), got 'D'"):
+        parse_config({"scene": {"kind": "four_contacts", "alpha_deg": 45.0, "gap": 1.0, "gap_unit": "D"}})
 
 
 _values = st.one_of(st.none(), st.booleans(), st.integers(-5, 400), st.floats(allow_nan=True),

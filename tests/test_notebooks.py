@@ -1,7 +1,6 @@
 """The notebooks run (at their small size) and their .ipynb files match the percent scripts."""
 
 import json
-import os
 import pathlib
 import runpy
 

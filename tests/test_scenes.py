@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import jaxcrush as jc
+from jaxcrush._model import build_model
 
 
 @pytest.mark.parametrize("alpha", [0.0, math.pi / 6, math.pi / 3, math.radians(80)])
@@ -53,3 +54,37 @@ def test_three_contacts_balance_forces_before_the_first_break():
     vertical = (right + left) * math.cos(alpha) + (t_right + t_left) * math.sin(alpha)
     np.testing.assert_allclose(vertical, top, rtol=0.02)
     assert np.all(np.maximum(t_right / right, t_left / left) <= jc.Params().mu_walls * (1 + 1e-6))
+
+
+def test_gaps_in_units_of_zeta0_convert_to_d():
+    scene = jc.Scene.four_contacts(math.pi / 4, "A", gap=0.5, gap_unit="zeta0")
+    assert scene.gaps_in_zeta0 and not scene.unshifted().gaps_in_zeta0
+    assert scene.unshifted() == jc.Scene.four_contacts(math.pi / 4, "A")
+    assert scene.with_zeta0(2e-3) == jc.Scene.four_contacts(math.pi / 4, "A", gap=1e-3)
+    with pytest.raises(ValueError, match="run it through simulate or simulate_ensemble"):
+        build_model(jc.tessellate_cylinder(20, seed=0), scene)
+    with pytest.raises(ValueError, match=r"zeta0 must be a finite number > 0 \(units of d\), got -1"):
+        scene.with_zeta0(-1.0)
+    with pytest.raises(ValueError, match=r"gap_unit must be one of \('d', 'zeta0'\), got 'mm'"):
+        jc.Scene.three_contacts(0.5, gap=1.0, gap_unit="mm")
+    with pytest.raises(ValueError, match="a moving wall defines zeta0"):
+        jc.Wall("top", (0, -1, 0), moving=True, gap=1.0, gap_unit="zeta0")
+
+
+def test_a_shift_in_zeta0_runs_the_unshifted_scene_first():
+    """zeta0 is the unshifted run's delta_crit, found by simulate and, once per grain, by
+    simulate_ensemble; the shifted laterals carry nothing until the grain reaches them."""
+    tess = jc.tessellate_cylinder(24, seed=1)
+    control = dict(max_displacement=4e-3, progress=False)
+    base = jc.simulate(tess, jc.Scene.four_contacts(), **control)
+    assert base.status == "force drop" and math.isnan(base.zeta0)
+    shifted = jc.simulate(tess, jc.Scene.four_contacts(gap=0.5, gap_unit="zeta0"), **control)
+    assert shifted.zeta0 == base.delta_crit
+    assert shifted.scene == jc.Scene.four_contacts(gap=0.5 * base.delta_crit)
+    laterals = shifted.wall_normal_force[:, 2:]
+    assert np.all(laterals[shifted.top_displacement < 0.2 * base.delta_crit] == 0) and laterals.max() > 0
+    members = [jc.Member(tess, jc.Scene.four_contacts(gap=g, gap_unit="zeta0")) for g in (0.5, 1.0)]
+    results = jc.simulate_ensemble(members, **control)
+    assert [r.zeta0 for r in results] == [base.delta_crit] * 2
+    assert results[1].scene.walls[2].gap == base.delta_crit
+    assert results[0].fmax == pytest.approx(shifted.fmax, rel=1e-9)
