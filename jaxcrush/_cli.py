@@ -83,13 +83,7 @@ def _cmd_sweep(args) -> int:
 
     cfg = load_toml(args.config)
     if not args.distributed:
-        # On a CPU, one XLA host device per core, each running its own members, is the
-        # fastest single-process layout (benchmarks/RESULTS.md, ensembles); no effect on GPUs.
-        try:
-            jax.config.update("jax_num_cpu_devices", args.devices or len(os.sched_getaffinity(0)))
-        except RuntimeError:  # JAX already in use in this process (e.g. main() from Python)
-            print(f"jaxcrush: JAX is already initialised; running on its {len(jax.devices())} device(s)",
-                  file=sys.stderr)
+        _use_host_devices(args.devices)
     else:
         # CPU processes exchange the records through gloo (no effect on GPUs). Under SLURM
         # jax.distributed finds the coordinator and this process's rank itself.
@@ -104,6 +98,18 @@ def _cmd_sweep(args) -> int:
         return 130
     print(f"wrote {args.out}")
     return 0
+
+
+def _use_host_devices(n: int | None) -> None:
+    """On a CPU, one XLA host device per core (or ``n``), each running its own members: the
+    fastest single-process layout (benchmarks/RESULTS.md, ensembles); no effect on GPUs."""
+    import jax
+
+    try:
+        jax.config.update("jax_num_cpu_devices", n or len(os.sched_getaffinity(0)))
+    except RuntimeError:  # JAX already in use in this process (e.g. main() from Python)
+        print(f"jaxcrush: JAX is already initialised; running on its {len(jax.devices())} device(s)",
+              file=sys.stderr)
 
 
 def _selected(path, key):
@@ -193,7 +199,9 @@ def _cmd_reproduce(args) -> int:
     alphas = PAPER_ALPHAS if args.alphas is None else tuple(np.radians(args.alphas))
     print(f"the paper's study at N = {args.cells}, {args.replicates} replicate(s), alphas "
           f"{np.round(np.degrees(alphas), 1).tolist()} deg, sizes {args.sizes or []}")
-    study = run_study(args.cells, args.replicates, alphas=alphas, sizes=tuple(args.sizes or ()))
+    _use_host_devices(args.devices)
+    study = run_study(args.cells, args.replicates, alphas=alphas, sizes=tuple(args.sizes or ()),
+                      batch_size=args.batch_size)
     command = " ".join(["jaxcrush reproduce"] + sys.argv[2:]) if args.command_line is None else args.command_line
     path = write_report(study, args.out, command=command)
     print(f"wrote {path} and the figures in {args.out} ({study.wall_time:.0f} s)")
@@ -259,6 +267,10 @@ def main(argv=None) -> int:
                      help="lateral-contact half angles in degrees (default: 0 to 60 in steps of 10)")
     rep.add_argument("--sizes", type=int, nargs="+", default=None, help="N of the size sweep (alpha = 0, case A)")
     rep.add_argument("--out", default="reproduction", help="output directory")
+    rep.add_argument("--devices", type=int, default=None,
+                     help="XLA host devices on a CPU (default: one per available core)")
+    rep.add_argument("--batch-size", type=int, default=None,
+                     help="members vmapped together (default: one per device; more on a GPU)")
     rep.add_argument("--command-line", default=None, help=argparse.SUPPRESS)
     rep.set_defaults(func=_cmd_reproduce)
     args = parser.parse_args(argv)

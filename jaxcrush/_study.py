@@ -3,8 +3,10 @@
 ``run_study`` runs, for each replicate tessellation: the alpha sweep (2 contacts at alpha = 0,
 3 contacts above) for cases A and B, the size sweep at alpha = 0 (case A), and the 4-contact
 runs (case A): all walls touching, then the laterals shifted by zeta0 (the top displacement
-at the unshifted peak) and by 0.1 zeta0. Each run is reduced to a ``RunSummary`` on the host;
-its Fmax and delta_crit are those of the first peak (``first_peak``).
+at the unshifted peak) and by 0.1 zeta0, all as ensembles. Each run is reduced to a
+``RunSummary`` on the host; its Fmax and delta_crit are those of the first peak
+(``first_peak``; zeta0 too, where ``Scene(gap_unit="zeta0")`` takes the global maximum of the
+run, which ends at the first force drop by default).
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ import numpy as np
 
 from ._analysis import broken_before, classify_pattern, damage_zone_width, percolation
 from ._scene import Scene
-from ._simulate import simulate
+from ._ensemble import Member, simulate_ensemble
 from ._tessellation import tessellate_cylinder
 
 __all__ = ["PAPER_ALPHAS", "RunSummary", "Study", "run_study"]
@@ -120,8 +122,15 @@ def _scene_alpha(kind, alpha):
 
 
 def run_study(cells: int, replicates: int, alphas=PAPER_ALPHAS, sizes=(), four_alpha=math.pi / 4,
-              cases=("A", "B"), log=print, **simulate_kwargs) -> Study:
-    """Run the study; ``sizes`` adds the size sweep (alpha = 0, case A) at those N."""
+              cases=("A", "B"), log=print, batch_size: int | None = None, **run_control) -> Study:
+    """Run the study; ``sizes`` adds the size sweep (alpha = 0, case A) at those N.
+
+    Every run is a member of ``simulate_ensemble`` (``batch_size`` members vmapped together,
+    default one per device, sharded over the devices), in two passes: first the alpha sweep,
+    the unshifted 4-contact runs and the size sweep, then the shifted 4-contact runs, whose
+    zeta0 is the first peak of their grain's unshifted run. ``run_control``: the run control
+    of ``simulate_ensemble`` (``max_displacement``, ``dt_safety``, ...).
+    """
     if not (isinstance(cells, int) and cells >= 20):
         raise ValueError(f"cells must be an integer >= 20, got {cells!r}")
     if not (isinstance(replicates, int) and replicates >= 1):
@@ -133,31 +142,40 @@ def run_study(cells: int, replicates: int, alphas=PAPER_ALPHAS, sizes=(), four_a
     for n in sizes:
         if not (isinstance(n, int) and n >= 20):
             raise ValueError(f"sizes must be integers >= 20, got {list(sizes)}")
+    if not (batch_size is None or (isinstance(batch_size, int) and batch_size >= 1)):
+        raise ValueError(f"batch_size must be None or an integer >= 1, got {batch_size!r}")
     # Run on until the force has all but vanished: the crack percolates after the peak.
-    kwargs = dict(progress=False, stop_after_peak=0.05, **simulate_kwargs)
+    control = dict(progress=False, stop_after_peak=0.05, batch_size=batch_size, **run_control)
     t0 = time.perf_counter()
-    runs = []
 
-    def run(tess, scene, kind, case, alpha, replicate, shift=0.0):
-        res = simulate(tess, scene, **kwargs)
-        summary = summarise(tess, res, kind, case, alpha, replicate, shift)
-        runs.append(summary)
-        log(f"  {kind:5s} case {case} alpha {math.degrees(alpha):5.1f} deg N={tess.n_cells} rep {replicate}"
-            f"{f' shift {shift:g} zeta0' if kind == 'four' else ''}: Fmax {summary.fmax:.4g}, delta_crit "
-            f"{summary.delta_crit:.3g}, {summary.pattern}, {res.wall_time:.0f} s")
-        return summary
+    def run(members):
+        """``members``: ``(tessellation, scene, (kind, case, alpha, replicate, shift))``."""
+        out = [None] * len(members)
 
-    for rep in range(replicates):
-        tess = tessellate_cylinder(cells, seed=rep)
+        def done(i, res):
+            tess, _, (kind, case, alpha, rep, shift) = members[i]
+            out[i] = summary = summarise(tess, res, kind, case, alpha, rep, shift)
+            log(f"  {kind:5s} case {case} alpha {math.degrees(alpha):5.1f} deg N={tess.n_cells} rep {rep}"
+                f"{f' shift {shift:g} zeta0' if kind == 'four' else ''}: Fmax {summary.fmax:.4g}, delta_crit "
+                f"{summary.delta_crit:.3g}, {summary.pattern}, {res.wall_time:.0f} s")
+
+        simulate_ensemble([Member(t, s, label=dict(zip(("kind", "case", "alpha", "replicate", "shift"), tag)))
+                           for t, s, tag in members], on_result=done, **control)
+        return out
+
+    grains = [tessellate_cylinder(cells, seed=rep) for rep in range(replicates)]
+    first = []
+    for rep, tess in enumerate(grains):
         for case in cases:
             for alpha in alphas:
                 scene = Scene.diametral(case) if alpha == 0 else Scene.three_contacts(alpha, case)
-                run(tess, scene, "alpha", case, alpha, rep)
-        base = run(tess, Scene.four_contacts(four_alpha, "A"), "four", "A", four_alpha, rep, 0.0)
-        zeta0 = base.delta_crit
-        for shift in (1.0, 0.1):
-            run(tess, Scene.four_contacts(four_alpha, "A", gap=shift * zeta0), "four", "A", four_alpha, rep, shift)
-        for n in sizes:
-            run(tessellate_cylinder(n, seed=rep), Scene.diametral("A"), "size", "A", 0.0, rep)
+                first.append((tess, scene, ("alpha", case, alpha, rep, 0.0)))
+        first.append((tess, Scene.four_contacts(four_alpha, "A"), ("four", "A", four_alpha, rep, 0.0)))
+        first += [(tessellate_cylinder(n, seed=rep), Scene.diametral("A"), ("size", "A", 0.0, rep, 0.0))
+                  for n in sizes]
+    runs = run(first)
+    zeta0 = {r.replicate: r.delta_crit for r in runs if r.kind == "four"}
+    runs += run([(grains[rep], Scene.four_contacts(four_alpha, "A", gap=shift, gap_unit="zeta0").with_zeta0(zeta0[rep]),
+                  ("four", "A", four_alpha, rep, shift)) for rep in range(replicates) for shift in (1.0, 0.1)])
     return Study(cells=cells, replicates=replicates, alphas=alphas, sizes=tuple(sizes), runs=runs,
                  wall_time=time.perf_counter() - t0)

@@ -57,6 +57,7 @@ def test_reproduce_command_writes_report_and_figures(tmp_path, capsys):
     (dict(cells=40, replicates=0), "replicates must be an integer >= 1"),
     (dict(cells=40, replicates=1, alphas=(2.0,)), r"alphas must be a non-empty list in \[0, pi/2\)"),
     (dict(cells=40, replicates=1, sizes=(3,)), "sizes must be integers >= 20"),
+    (dict(cells=40, replicates=1, batch_size=0), "batch_size must be None or an integer >= 1, got 0"),
 ])
 def test_bad_study_arguments_are_refused(kwargs, match):
     with pytest.raises(ValueError, match=match):
