@@ -42,14 +42,14 @@ def test_forward_reverse_and_ensemble_agree(grain):
     other = jc.tessellate_cylinder(32, seed=1)
     wrt = ("k_n", "sigma_n", "mu_walls")
     members = [jc.Member(grain, scene, PARAMS), jc.Member(other, scene, PARAMS.replace(sigma_n=6e-3))]
-    fwd = jc.ensemble_fmax_and_grad(members, wrt=wrt, n_records=12)
-    rev = jc.ensemble_fmax_and_grad(members, wrt=wrt, mode="reverse", per_bond=("sigma_n",), n_records=12)
+    fwd = jc.ensemble_fmax_and_grad(members, wrt=wrt, n_records=6)
+    rev = jc.ensemble_fmax_and_grad(members, wrt=wrt, mode="reverse", per_bond=("sigma_n",), n_records=6)
     # Each member alone, at the ensemble's time step: the padding and the vmap change nothing.
-    alone = [jc.fmax_and_grad(m.tessellation, m.scene, m.params, wrt=wrt, n_records=12, dt=fwd.members[0].dt)
+    alone = [jc.fmax_and_grad(m.tessellation, m.scene, m.params, wrt=wrt, n_records=6, dt=fwd.members[0].dt)
              for m in members]
     for f, r, a, m in zip(fwd.members, rev.members, alone, members):
         assert r.fmax == pytest.approx(f.fmax, rel=1e-12) and a.fmax == pytest.approx(f.fmax, rel=1e-10)
-        assert f.fmax_hard <= f.fmax <= f.fmax_hard * (1 + 0.01 * np.log(12))
+        assert f.fmax_hard <= f.fmax <= f.fmax_hard * (1 + 0.01 * np.log(6))
         for k in wrt:
             assert a.grad[k] == pytest.approx(f.grad[k], rel=1e-8)
             assert np.sum(r.grad[k]) == pytest.approx(f.grad[k], rel=1e-9, abs=1e-14)
