@@ -1,7 +1,7 @@
 """Ensemble throughput: members per hour, against the same members run on one pinned core.
 
     python benchmarks/ensemble.py [--cells 500 2000] [--batches 1 2 4 8 16 32] [--members 8]
-                                  [--steps 400] [--json out.jsonl]
+                                  [--steps 400] [--configs NAME ...] [--json out.jsonl]
 
 Every configuration runs the same ``--members`` diametral members (seeds 0, 1, ...) for at
 least ``--steps`` steps each (no stop criterion; runs end at the first chunk boundary past it,
@@ -12,7 +12,11 @@ process, and reports run time without compilation and the steps each member took
   baseline;
 * ``1dev-bB``: one XLA device, batches of B members vmapped;
 * ``2dev-bB``: two XLA host devices (``jax_num_cpu_devices=2``), the member axis sharded;
-* ``2proc``: two processes, each pinned to its own core, each running half of the members.
+* ``2proc``: two processes, each pinned to its own core, each running half of the members;
+* ``2dist-bB``: two processes, each pinned to its own core, joined by ``jax.distributed``
+  (coordinator on 127.0.0.1, gloo collectives): one ensemble whose batches of B members are
+  sharded over the two processes' devices, in lockstep (the multi-host layout of
+  docs/cluster.md, on one host).
 
 members/hour = members / run time x 3600, and the speed-up over ``pinned``.
 """
@@ -27,12 +31,17 @@ import sys
 import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
+PORT = 12391
 
 
 def worker(args) -> None:
     import jax
 
     jax.config.update("jax_num_cpu_devices", args.devices)
+    if args.port:
+        jax.config.update("jax_cpu_collectives_implementation", "gloo")
+        jax.distributed.initialize(coordinator_address=f"127.0.0.1:{args.port}", num_processes=2,
+                                   process_id=args.process_id)
     import jaxcrush as jc
 
     members = [jc.Member(jc.tessellate_cylinder(args.cells, seed=s), jc.Scene.diametral("A"))
@@ -45,9 +54,10 @@ def worker(args) -> None:
     print(json.dumps({"run_s": total - compile_s, "compile_s": compile_s, "steps": [r.steps for r in results]}))
 
 
-def launch(cells, count, first, batch, devices, steps, core=None):
+def launch(cells, count, first, batch, devices, steps, core=None, port=0, process_id=0):
     cmd = [sys.executable, os.path.abspath(__file__), "--worker", "--cells", str(cells), "--count", str(count),
-           "--first", str(first), "--batch", str(batch), "--devices", str(devices), "--steps", str(steps)]
+           "--first", str(first), "--batch", str(batch), "--devices", str(devices), "--steps", str(steps),
+           "--port", str(port), "--process-id", str(process_id)]
     if core is not None:
         cmd = ["taskset", "-c", str(core)] + cmd
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
@@ -70,6 +80,10 @@ def main():
     ap.add_argument("--first", type=int, default=0, help=argparse.SUPPRESS)
     ap.add_argument("--batch", type=int, default=1, help=argparse.SUPPRESS)
     ap.add_argument("--devices", type=int, default=1, help=argparse.SUPPRESS)
+    ap.add_argument("--port", type=int, default=0, help=argparse.SUPPRESS)
+    ap.add_argument("--process-id", type=int, default=0, help=argparse.SUPPRESS)
+    ap.add_argument("--configs", nargs="+", default=None,
+                    help="run only these configurations (names as in the table) beside the pinned baseline")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     if args.worker:
@@ -92,6 +106,12 @@ def main():
                     configs.append((f"2dev-b{b}", lambda b=b: [launch(n, m, 0, b, 2, s)]))
         configs.append(("2proc", lambda: [launch(n, m // 2, 0, 1, 1, s, core=0),
                                           launch(n, m - m // 2, m // 2, 1, 1, s, core=1)]))
+        for b in args.batches:
+            if 2 <= b <= m:
+                configs.append((f"2dist-b{b}", lambda b=b: [launch(n, m, 0, b, 1, s, core=k, port=PORT, process_id=k)
+                                                            for k in (0, 1)]))
+        if args.configs:
+            configs = [c for c in configs if c[0] == "pinned" or c[0] in args.configs]
         base = None
         for name, start in configs:
             out = collect(start())

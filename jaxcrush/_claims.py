@@ -85,7 +85,7 @@ def _case_b(study):
 
 
 def _convergence(study):
-    runs = study.select(kind="size")
+    runs = study.size_sweep()
     sizes = sorted({r.n_cells for r in runs})
     if len(sizes) < 3:
         return "needs a size sweep of >= 3 sizes (--sizes)", "not run"

@@ -194,16 +194,22 @@ def _cmd_info(args) -> int:
 
 def _cmd_reproduce(args) -> int:
     from ._report import write_report
-    from ._study import PAPER_ALPHAS, run_study
+    from ._study import PAPER_ALPHAS, Study, run_study
 
+    if args.study is not None:
+        study = Study.load(args.study)
+        print(f"redrawing the report of {args.study} ({len(study.runs)} runs at N = {study.cells})")
+        path = write_report(study, args.out)
+        print(f"wrote {path} and the figures in {args.out}")
+        return 0
     alphas = PAPER_ALPHAS if args.alphas is None else tuple(np.radians(args.alphas))
     print(f"the paper's study at N = {args.cells}, {args.replicates} replicate(s), alphas "
           f"{np.round(np.degrees(alphas), 1).tolist()} deg, sizes {args.sizes or []}")
     _use_host_devices(args.devices)
     study = run_study(args.cells, args.replicates, alphas=alphas, sizes=tuple(args.sizes or ()),
                       batch_size=args.batch_size)
-    command = " ".join(["jaxcrush reproduce"] + sys.argv[2:]) if args.command_line is None else args.command_line
-    path = write_report(study, args.out, command=command)
+    study.command = " ".join(["jaxcrush reproduce"] + sys.argv[2:]) if args.command_line is None else args.command_line
+    path = write_report(study, args.out)
     print(f"wrote {path} and the figures in {args.out} ({study.wall_time:.0f} s)")
     return 0
 
@@ -271,6 +277,8 @@ def main(argv=None) -> int:
                      help="XLA host devices on a CPU (default: one per available core)")
     rep.add_argument("--batch-size", type=int, default=None,
                      help="members vmapped together (default: one per device; more on a GPU)")
+    rep.add_argument("--study", default=None,
+                     help="redraw the figures and report.md from a saved study.npz instead of running")
     rep.add_argument("--command-line", default=None, help=argparse.SUPPRESS)
     rep.set_defaults(func=_cmd_reproduce)
     args = parser.parse_args(argv)

@@ -48,15 +48,16 @@ def _errorbar(ax, x, groups, key, **kw):
 
 def _mech2(study, path):
     fig, axes = plt.subplots(1, 2, figsize=(8, 3.4))
-    sizes = sorted({r.n_cells for r in study.select(kind="size")})
-    groups = [study.select(kind="size", n_cells=n) for n in sizes]
+    runs = study.size_sweep()
+    sizes = sorted({r.n_cells for r in runs})
+    groups = [[r for r in runs if r.n_cells == n] for n in sizes]
     for ax, key in zip(axes, ("fmax", "delta_crit")):
         if sizes:
             _errorbar(ax, sizes, groups, key, marker="o")
         ax.set_xlabel("N")
         ax.set_ylabel(key)
         ax.set_xscale("log")
-    axes[0].set_title("size sweep (alpha = 0, case A)" if sizes else "no size sweep run (--sizes)")
+    axes[0].set_title("size sweep (alpha = 0, case A)" if len(sizes) > 1 else "no size sweep run (--sizes)")
     _save(fig, path)
 
 
@@ -118,10 +119,12 @@ def _four(study, path_patterns, path_forces):
     _save(fig, path_forces)
 
 
-def write_report(study, out, command: str = "") -> pathlib.Path:
-    """Write the figures and ``report.md`` into ``out``; returns the report's path."""
+def write_report(study, out) -> pathlib.Path:
+    """Write ``study.npz`` (``Study.save``: the report can be redrawn from it), the figures and
+    ``report.md`` into ``out``; returns the report's path."""
     out = pathlib.Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    study.save(out / "study.npz")
     _mech(study, out / "mech.png")
     _mech2(study, out / "mech2.png")
     _mech3(study, out / "mech3.png")
@@ -135,7 +138,7 @@ def write_report(study, out, command: str = "") -> pathlib.Path:
         f"jaxcrush {__version__}; {study.cells} cells, {study.replicates} replicate(s), alphas "
         f"{np.round(np.degrees(study.alphas), 1).tolist()} deg, sizes {list(study.sizes)}; "
         f"{len(study.runs)} runs in {study.wall_time:.0f} s.",
-        f"Command: `{command}`" if command else "", "",
+        f"Command: `{study.command}`" if study.command else "", "",
         "| # | claim of the paper | evidence | verdict |", "|---|---|---|---|",
     ]
     lines += [f"| {n} | {text} | {evidence} | **{verdict}** |" for n, text, evidence, verdict in claims]

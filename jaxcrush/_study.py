@@ -12,8 +12,12 @@ run, which ends at the first force drop by default).
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
+import os
+import pathlib
 import time
+import zipfile
 
 import numpy as np
 
@@ -71,9 +75,50 @@ class Study:
     sizes: tuple
     runs: list
     wall_time: float
+    command: str = ""  # the command line that ran it, if any (shown in the report)
 
     def select(self, **match) -> list:
         return [r for r in self.runs if all(getattr(r, k) == v for k, v in match.items())]
+
+    def size_sweep(self) -> list:
+        """The size sweep's runs with, at the study's own N, its diametral case-A runs (the same
+        grains and scene a size run at that N would have)."""
+        return self.select(kind="size") + self.select(kind="alpha", case="A", alpha=0.0)
+
+    def save(self, path) -> None:
+        """Write the study to ``path`` (.npz, no pickles), atomically; ``Study.load`` reads it."""
+        meta = {k: getattr(self, k) for k in ("cells", "replicates", "alphas", "sizes", "wall_time", "command")}
+        arrays = {"meta": np.array(json.dumps(meta))}
+        for i, run in enumerate(self.runs):
+            for field in dataclasses.fields(RunSummary):
+                value = getattr(run, field.name)
+                arrays[f"{i}/{field.name}"] = np.asarray(list(value) if field.name == "wall_names" else value)
+        path = pathlib.Path(path)
+        tmp = path.with_name(path.name + ".tmp")
+        with open(tmp, "wb") as f:
+            np.savez_compressed(f, **arrays)
+        os.replace(tmp, path)
+
+    @classmethod
+    def load(cls, path) -> "Study":
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                meta = json.loads(str(data["meta"]))
+                count = len({k.split("/")[0] for k in data.files if k != "meta"})
+                runs = [RunSummary(**{f.name: _restore(f.name, data[f"{i}/{f.name}"])
+                                      for f in dataclasses.fields(RunSummary)}) for i in range(count)]
+        except (OSError, EOFError, KeyError, ValueError, TypeError, zipfile.BadZipFile) as err:
+            raise ValueError(f"{path} is not a study written by Study.save ({err})") from None
+        return cls(cells=meta["cells"], replicates=meta["replicates"], alphas=tuple(meta["alphas"]),
+                   sizes=tuple(meta["sizes"]), runs=runs, wall_time=meta["wall_time"], command=meta["command"])
+
+
+def _restore(name, array):
+    if name == "wall_names":
+        return tuple(str(x) for x in array)
+    if array.ndim:
+        return array
+    return array.item()
 
 
 def first_peak(force: np.ndarray, broken: np.ndarray, drop: float = 0.8) -> int:
@@ -171,8 +216,9 @@ def run_study(cells: int, replicates: int, alphas=PAPER_ALPHAS, sizes=(), four_a
                 scene = Scene.diametral(case) if alpha == 0 else Scene.three_contacts(alpha, case)
                 first.append((tess, scene, ("alpha", case, alpha, rep, 0.0)))
         first.append((tess, Scene.four_contacts(four_alpha, "A"), ("four", "A", four_alpha, rep, 0.0)))
+        # At the study's own N the alpha sweep's diametral case-A run is the size run.
         first += [(tessellate_cylinder(n, seed=rep), Scene.diametral("A"), ("size", "A", 0.0, rep, 0.0))
-                  for n in sizes]
+                  for n in sizes if n != cells]
     runs = run(first)
     zeta0 = {r.replicate: r.delta_crit for r in runs if r.kind == "four"}
     runs += run([(grains[rep], Scene.four_contacts(four_alpha, "A", gap=shift, gap_unit="zeta0").with_zeta0(zeta0[rep]),

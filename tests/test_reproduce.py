@@ -1,6 +1,7 @@
 """The reproduction pipeline at a tiny size: the machinery (runs, verdicts, figures, report),
 not the physics (that needs N in the thousands: docs/reproduction/)."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -8,8 +9,8 @@ import pytest
 
 from jaxcrush._claims import CLAIMS, evaluate_claims
 from jaxcrush._cli import main
-from jaxcrush._report import FIGURES
-from jaxcrush._study import run_study
+from jaxcrush._report import FIGURES, write_report
+from jaxcrush._study import Study, run_study
 
 
 @pytest.fixture(scope="module")
@@ -50,6 +51,28 @@ def test_reproduce_command_writes_report_and_figures(tmp_path, capsys):
     assert "claim 5" not in report and "not run" in report  # no size sweep asked: claim 5 not run
     for name in FIGURES:
         assert (out / name).stat().st_size > 1000
+
+
+def test_saved_study_loads_back_and_redraws_the_same_report(study, tmp_path):
+    study.command = "jaxcrush reproduce --cells 40"
+    first = write_report(study, tmp_path / "a")
+    back = Study.load(tmp_path / "a" / "study.npz")
+    assert back.command == study.command and (back.cells, back.alphas, back.sizes) == (study.cells, study.alphas, study.sizes)
+    for a, b in zip(study.runs, back.runs):
+        for field in dataclasses.fields(a):
+            x, y = getattr(a, field.name), getattr(b, field.name)
+            assert np.array_equal(x, y, equal_nan=np.asarray(x).dtype.kind == "f"), field.name
+    assert main(["reproduce", "--study", str(tmp_path / "a" / "study.npz"), "--out", str(tmp_path / "b")]) == 0
+    assert (tmp_path / "b" / "report.md").read_text() == first.read_text()
+    (tmp_path / "bad.npz").write_bytes(b"not a study")
+    with pytest.raises(ValueError, match="bad.npz"):
+        Study.load(tmp_path / "bad.npz")
+
+
+def test_size_sweep_takes_the_study_N_from_the_alpha_sweep(study):
+    sizes = sorted(r.n_cells for r in study.size_sweep())
+    assert sizes == [20, 25, 30, 40]
+    assert study.size_sweep()[-1] is study.select(kind="alpha", case="A", alpha=0.0)[0]
 
 
 @pytest.mark.parametrize("kwargs, match", [
