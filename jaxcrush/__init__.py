@@ -18,6 +18,7 @@ from ._scene import Scene, Solver, Wall
 from ._seeds import random_seeds
 from ._simulate import Result, simulate
 from ._state import State
+from ._study import Study, run_study
 from ._tessellation import Tessellation, tessellate, tessellate_cylinder
 
 __version__ = "0.1.0"
@@ -43,11 +44,13 @@ __all__ = [
     "Scene",
     "Solver",
     "State",
+    "Study",
     "Tessellation",
     "Wall",
     "simulate",
     "simulate_ensemble",
     "random_seeds",
+    "run_study",
     "tessellate",
     "tessellate_cylinder",
 ]
