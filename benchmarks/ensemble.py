@@ -32,6 +32,7 @@ import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 PORT = 12391
+RECORDS_PER_CHUNK = 5
 
 
 def worker(args) -> None:
@@ -48,7 +49,7 @@ def worker(args) -> None:
                for s in range(args.first, args.first + args.count)]
     t0 = time.perf_counter()
     results = jc.simulate_ensemble(members, batch_size=args.batch, max_displacement=1.0, stop_after_peak=None,
-                                   max_steps=args.steps, records_per_chunk=5, progress=False)
+                                   max_steps=args.steps, records_per_chunk=args.records_per_chunk, progress=False)
     total = time.perf_counter() - t0
     compile_s = results[0].compile_time
     print(json.dumps({"run_s": total - compile_s, "compile_s": compile_s, "steps": [r.steps for r in results]}))
@@ -57,7 +58,7 @@ def worker(args) -> None:
 def launch(cells, count, first, batch, devices, steps, core=None, port=0, process_id=0):
     cmd = [sys.executable, os.path.abspath(__file__), "--worker", "--cells", str(cells), "--count", str(count),
            "--first", str(first), "--batch", str(batch), "--devices", str(devices), "--steps", str(steps),
-           "--port", str(port), "--process-id", str(process_id)]
+           "--port", str(port), "--process-id", str(process_id), "--records-per-chunk", str(RECORDS_PER_CHUNK)]
     if core is not None:
         cmd = ["taskset", "-c", str(core)] + cmd
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
@@ -84,8 +85,12 @@ def main():
     ap.add_argument("--process-id", type=int, default=0, help=argparse.SUPPRESS)
     ap.add_argument("--configs", nargs="+", default=None,
                     help="run only these configurations (names as in the table) beside the pinned baseline")
+    ap.add_argument("--records-per-chunk", type=int, default=5,
+                    help="records per chunk: the runs end at the first chunk boundary past --steps")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
+    global RECORDS_PER_CHUNK
+    RECORDS_PER_CHUNK = args.records_per_chunk
     if args.worker:
         args.cells = args.cells[0]
         return worker(args)
@@ -93,7 +98,8 @@ def main():
     from _machine import describe_machine
 
     print(describe_machine())
-    print(f"{args.members} members, >= {args.steps} steps each; run time without compilation")
+    print(f"{args.members} members, >= {args.steps} steps each ({args.records_per_chunk} records per chunk); "
+          "run time without compilation")
     print("| N | configuration | steps/member | run s | compile s | members/hour | x pinned |")
     print("|---|---|---|---|---|---|---|")
     m, s = args.members, args.steps

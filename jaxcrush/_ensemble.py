@@ -4,7 +4,8 @@ and sharded over the devices.
 Members are grouped by what their compiled step needs to share: the scene's model terms,
 solver and dtype (wall positions live in the model arrays, so scenes that differ only in
 their walls' normals or gaps, e.g. several contact angles, batch together) and the number
-of walls. Each such group compiles one program: its members are padded to common capacities
+of walls, and split into size classes (cell counts within a factor ``SIZE_RATIO`` = 1.5 of
+the class's smallest). Each such group compiles one program: its members are padded to common capacities
 (``_model.pad_model``: padded cells have no interaction, padded bonds start broken, padded
 contact points carry no impulse) and run, in batches of one length, with one time step, the
 smallest of its members' (``dt_safety`` x each member's stability limit), and one record
@@ -52,6 +53,9 @@ class Member:
     scene: Scene
     params: Params | None = None
     label: dict = dataclasses.field(default_factory=dict)
+
+
+SIZE_RATIO = 1.5  # members whose cell counts differ by more run in separate programs
 
 
 def batch_key(scene: Scene) -> Scene:
@@ -111,12 +115,9 @@ def simulate_ensemble(members: Sequence[Member], *, batch_size: int | None = Non
                                      dt_safety=dt_safety)
         limits[i], caps[i] = info["dt_limit"], capacities(host)
 
-    groups: dict = {}
-    for i, m in enumerate(members):
-        groups.setdefault(batch_key(m.scene), []).append(i)
     results: list[Result | None] = [None] * len(members)
     bar = _progress(progress, len(members))
-    for scene, index in groups.items():
+    for scene, index in _groups(members):
         # One program per group: common capacities, time step and batch length.
         group_caps = {k: max(caps[i][k] for i in index) for k in caps[index[0]]}
         group_dt = dt if dt is not None else dt_safety * min(limits[i] for i in index)
@@ -138,6 +139,26 @@ def simulate_ensemble(members: Sequence[Member], *, batch_size: int | None = Non
     if bar is not None:
         bar.close()
     return results
+
+
+def _groups(members: list[Member], size_ratio: float = SIZE_RATIO) -> list[tuple[Scene, list[int]]]:
+    """``(batch_key, member indices)`` per program: members of one batch key, split into size
+    classes (sorted by cell count, a new class where the count exceeds ``size_ratio`` times the
+    class's smallest) so that a small grain is not padded to a large one's capacities and run
+    at its smaller time step."""
+    keyed: dict = {}
+    for i, m in enumerate(members):
+        keyed.setdefault(batch_key(m.scene), []).append(i)
+    out = []
+    for key, index in keyed.items():
+        index = sorted(index, key=lambda i: members[i].tessellation.n_cells)
+        start = 0
+        for k in range(1, len(index) + 1):
+            if k == len(index) or (members[index[k]].tessellation.n_cells
+                                   > size_ratio * members[index[start]].tessellation.n_cells):
+                out.append((key, index[start:k]))
+                start = k
+    return out
 
 
 def _zeta0s(members: list[Member], options: dict) -> np.ndarray:

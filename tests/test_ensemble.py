@@ -6,11 +6,12 @@ import pathlib
 import socket
 import subprocess
 import sys
+import types
 
 import pytest
 
 import jaxcrush as jc
-from jaxcrush._ensemble import batch_key
+from jaxcrush._ensemble import _groups, batch_key
 
 WORKER = pathlib.Path(__file__).with_name("_ensemble_worker.py")
 sys.path.insert(0, str(WORKER.parent))
@@ -73,6 +74,19 @@ def test_results_come_back_in_order_and_as_they_finish():
     assert sorted(seen) == [(0, results[0].fmax), (1, results[1].fmax)]
     # One program for the group: batches of one share the time step and the compilation.
     assert results[0].dt == results[1].dt and results[0].compile_time == results[1].compile_time > 0
+
+
+def test_members_of_very_different_sizes_get_separate_programs():
+    # Within 1.5x of a class's smallest grain members share a program (padded); a grain 2x
+    # larger would impose its capacities and its smaller time step on the small ones.
+    scenes = [jc.Scene.three_contacts(a) for a in (0.2, 0.4)]
+    sizes = [400, 50, 70, 100, 60, 200, 150]
+    ms = [jc.Member(types.SimpleNamespace(n_cells=n), scenes[i % 2]) for i, n in enumerate(sizes)]
+    classes = [[sizes[i] for i in index] for _, index in _groups(ms)]
+    assert classes == [[50, 60, 70], [100, 150], [200], [400]]
+    assert len({key for key, _ in _groups(ms)}) == 1
+    diametral = jc.Member(types.SimpleNamespace(n_cells=60), jc.Scene.diametral())
+    assert _groups(ms + [diametral])[-1][1] == [len(ms)]  # another scene: its own program
 
 
 def test_bad_member_is_refused_before_any_run():
