@@ -19,7 +19,7 @@ all lists, in the order of the keys below (``seed`` varies fastest). ::
     dtype = "float64"
     # any other Scene field: bond_damping, bond_forces, points_per_face, contact_stiffness,
     # theta, contact_law, contact_correction, wall_window; solver_max_iter, solver_method,
-    # solver_tol, solver_relaxation
+    # solver_tol, solver_relaxation, solver_spectral_radius, solver_delay
 
     [params]            # any Params field (defaults: the case's values)
     sigma_n = [5e-3, 1e-2]
@@ -47,7 +47,7 @@ __all__ = ["SCHEMA", "parse_config", "expand", "MemberSpec"]
 _NUMBER = (int, float)
 _SCENE_FIELDS = ("bond_damping", "bond_breakage", "bond_forces", "points_per_face", "contact_stiffness", "theta",
                  "contact_law", "contact_correction", "wall_window")
-_SOLVER_FIELDS = ("max_iter", "method", "tol", "relaxation")
+_SOLVER_FIELDS = ("max_iter", "method", "tol", "relaxation", "spectral_radius", "delay")
 
 # section -> key -> (allowed types, default, grid axis allowed)
 SCHEMA = {

@@ -13,7 +13,7 @@ import math
 __all__ = ["Wall", "Solver", "Scene"]
 
 _CASES = ("A", "B")
-_METHODS = ("jacobi", "apgd")
+_METHODS = ("jacobi", "apgd", "chebyshev")
 _DTYPES = ("float32", "float64")
 _GAP_UNITS = ("d", "zeta0")
 _POINTS = (1, 3, 4, 0)
@@ -75,12 +75,20 @@ class Solver:
         relaxation: the step is ``relaxation / lambda_max(D^-1 W)`` (D the diagonal of the
             Delassus operator W, scaled by multiplicity); must lie in (0, 2) for Jacobi to
             converge on the frictionless problem, and at most 1 for APGD. Default: 1.9 for
-            Jacobi, 1.0 for APGD.
+            Jacobi, 1.0 for APGD and Chebyshev.
         warm_start: start each step from the previous step's impulses.
         method: ``"apgd"`` (default: Nesterov-accelerated projected gradient with adaptive
-            restart, as in Chrono) or ``"jacobi"`` (projected Jacobi). Both are fully parallel;
-            at N = 500 APGD with 100 iterations is within 0.6 % of the converged Fmax, Jacobi
-            with 30 within 10 % (benchmarks/RESULTS.md).
+            restart, as in Chrono), ``"jacobi"`` (projected Jacobi) or ``"chebyshev"``
+            (projected Jacobi with Chebyshev semi-iterative acceleration, as in Wang 2015 for
+            position-based dynamics). All are fully parallel; at N = 500 APGD with 100
+            iterations is within 0.6 % of the converged Fmax, Jacobi with 30 within 10 %
+            (benchmarks/RESULTS.md).
+        spectral_radius: ``"chebyshev"`` only: the estimate rho in (0, 1) of the spectral
+            radius of the Jacobi iteration that sets the Chebyshev weights
+            ``omega_k+1 = 4 / (4 - rho^2 omega_k)``; too small accelerates little, too close
+            to 1 overshoots (the projection keeps the iterates feasible).
+        delay: ``"chebyshev"`` only: plain Jacobi iterations before the acceleration starts
+            (the active set settles first).
     """
 
     max_iter: int = 100
@@ -88,6 +96,8 @@ class Solver:
     relaxation: float | None = None
     warm_start: bool = True
     method: str = "apgd"
+    spectral_radius: float = 0.9999
+    delay: int = 5
 
     def __post_init__(self):
         if self.method not in _METHODS:
@@ -100,6 +110,10 @@ class Solver:
             raise ValueError(f"solver tol must be a finite number >= 0, got {self.tol!r}")
         if not (0 < self.relaxation < 2):
             raise ValueError(f"solver relaxation must lie in (0, 2), got {self.relaxation!r}")
+        if not (0 < self.spectral_radius < 1):
+            raise ValueError(f"solver spectral_radius must lie in (0, 1), got {self.spectral_radius!r}")
+        if not (isinstance(self.delay, int) and self.delay >= 0):
+            raise ValueError(f"solver delay must be an integer >= 0, got {self.delay!r}")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -28,7 +28,8 @@ the point's effective inverse mass along its normal, omega = relaxation / lambda
 then the velocities from the new impulses. The loop has a fixed length (``max_iter``); with
 ``tol > 0`` it freezes once the relative impulse change falls below ``tol`` (it still vmaps
 and differentiates), with ``tol = 0`` it computes no stopping test at all. The iteration
-count and the last relative impulse change are returned.
+count and the last relative impulse change are returned. APGD and Chebyshev accelerate it
+(see ``solve_contacts``).
 """
 
 from __future__ import annotations
@@ -138,6 +139,31 @@ def solve_contacts(model, contacts, params, scene, v_free, w_free, inv_inertia, 
             return {"p": project_step(state["p"]), "prev": state["p"]}
 
         state = {"p": start, "prev": start}
+    elif scene.solver.method == "chebyshev":
+        # Chebyshev semi-iteration on the projected Jacobi map J: P_k+1 = proj(omega_k+1
+        # (J(P_k) - P_k-1) + P_k-1), omega = 1 for the first ``delay`` iterations, then the
+        # Chebyshev weights of spectral radius rho (Wang 2015). The projection keeps the
+        # extrapolated impulses admissible (the face and wall rows; dashpot rows are free).
+        rho2 = scene.solver.spectral_radius**2
+        mus = (params.mu_cells, params.mu_walls)
+        frictional = (scene.cell_friction, scene.wall_friction)
+
+        def admissible(x, j):
+            if j >= 2:
+                return x
+            if frictional[j]:
+                return jnp.stack(_cone(x[0], x[1], x[2], mus[j]))
+            return jnp.maximum(x, 0.0)
+
+        def advance(state):
+            k, omega = state["k"], state["omega"]
+            omega = jnp.where(k < scene.solver.delay, 1.0,
+                              jnp.where(k == scene.solver.delay, 2.0 / (2.0 - rho2), 4.0 / (4.0 - rho2 * omega)))
+            jac = project_step(state["p"])
+            new = tuple(admissible(omega * (a - b) + b, j) for j, (a, b) in enumerate(zip(jac, state["prev"])))
+            return {"p": new, "prev": state["p"], "k": k + 1, "omega": omega}
+
+        state = {"p": start, "prev": start, "k": jnp.zeros((), jnp.int32), "omega": jnp.ones((), v_free.dtype)}
     else:
         # Nesterov-accelerated projected gradient with gradient restart (O'Donoghue and
         # Candes): the step from the extrapolated point y, momentum dropped wherever the step

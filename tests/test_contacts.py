@@ -92,6 +92,38 @@ def test_residual_converges():
     assert overlaps[2] < 0.5 * overlaps[0]
 
 
+def _impact_velocities(case, solver):
+    """Cell velocities and angular velocities ``[6 n]`` (flattened) after one step of the grain
+    falling onto the bottom wall at 1e-4 from a cold start: the whole contact network at once,
+    ill-conditioned. (The velocities are compared, not the impulses: with several points per
+    face the rigid network is redundant and its impulses are not unique.)"""
+    tess = jc.tessellate_cylinder(120, seed=3)
+    scene = jc.Scene.diametral(case).replace(solver=solver)
+    model, params, _ = prepare(tess, scene)
+    state = initial_state(model, scene)
+    state = state.replace(velocity=state.velocity.at[:, 1].set(-1e-4))
+    state, _ = jax.jit(lambda s: step(scene, model, params, s))(state)
+    return np.concatenate([np.ravel(state.velocity), np.ravel(state.angular_velocity)])
+
+
+@pytest.mark.parametrize("case, agree, gain", [("A", 1e-3, 0.1), ("B", 0.05, 0.8)])
+def test_chebyshev_acceleration_converges_to_the_same_solution_faster_than_jacobi(case, agree, gain):
+    # The same solution as APGD after 20000 iterations (frictionless: APGD itself moves by
+    # 1.4e-4 from 20000 to 40000 iterations; with friction, De Saxce's problem is not monotone
+    # and both converge slowly: APGD moves by 4e-3), reached in fewer iterations than plain
+    # projected Jacobi (relaxation 1 for both: only the acceleration differs). Measured:
+    # after 1000 iterations Chebyshev is 0.019 (A) and 0.55 (B) off, Jacobi 0.78 and 0.84.
+    ref = _impact_velocities(case, jc.Solver(max_iter=20000, method="apgd"))
+    cheb = _impact_velocities(case, jc.Solver(max_iter=20000, method="chebyshev", spectral_radius=0.99999))
+    assert np.linalg.norm(cheb - ref) < agree * np.linalg.norm(ref)
+
+    def error(method, k):
+        x = _impact_velocities(case, jc.Solver(max_iter=k, method=method, relaxation=1.0))
+        return np.linalg.norm(x - ref) / np.linalg.norm(ref)
+
+    assert error("chebyshev", 1000) < gain * error("jacobi", 1000)
+
+
 def test_compliant_stack_settles_on_the_spring_overlaps():
     # The stack again, bonds broken, with compliant face contacts of stiffness
     # K = kappa k_n* S / l0 per face: at rest each face is compressed by the weight above it
