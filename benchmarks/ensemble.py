@@ -24,6 +24,7 @@ members/hour = members / run time x 3600, and the speed-up over ``pinned``.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import subprocess
@@ -32,7 +33,6 @@ import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 PORT = 12391
-RECORDS_PER_CHUNK = 5
 
 
 def worker(args) -> None:
@@ -55,10 +55,10 @@ def worker(args) -> None:
     print(json.dumps({"run_s": total - compile_s, "compile_s": compile_s, "steps": [r.steps for r in results]}))
 
 
-def launch(cells, count, first, batch, devices, steps, core=None, port=0, process_id=0):
+def launch(cells, count, first, batch, devices, steps, records, core=None, port=0, process_id=0):
     cmd = [sys.executable, os.path.abspath(__file__), "--worker", "--cells", str(cells), "--count", str(count),
            "--first", str(first), "--batch", str(batch), "--devices", str(devices), "--steps", str(steps),
-           "--port", str(port), "--process-id", str(process_id), "--records-per-chunk", str(RECORDS_PER_CHUNK)]
+           "--port", str(port), "--process-id", str(process_id), "--records-per-chunk", str(records)]
     if core is not None:
         cmd = ["taskset", "-c", str(core)] + cmd
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
@@ -89,8 +89,6 @@ def main():
                     help="records per chunk: the runs end at the first chunk boundary past --steps")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
-    global RECORDS_PER_CHUNK
-    RECORDS_PER_CHUNK = args.records_per_chunk
     if args.worker:
         args.cells = args.cells[0]
         return worker(args)
@@ -103,24 +101,25 @@ def main():
     print("| N | configuration | steps/member | run s | compile s | members/hour | x pinned |")
     print("|---|---|---|---|---|---|---|")
     m, s = args.members, args.steps
+    start = functools.partial(launch, records=args.records_per_chunk)
     for n in args.cells:
-        configs = [("pinned", lambda: [launch(n, m, 0, 1, 1, s, core=0)])]
+        configs = [("pinned", lambda: [start(n, m, 0, 1, 1, s, core=0)])]
         for b in args.batches:
             if b <= m:
-                configs.append((f"1dev-b{b}", lambda b=b: [launch(n, m, 0, b, 1, s)]))
+                configs.append((f"1dev-b{b}", lambda b=b: [start(n, m, 0, b, 1, s)]))
                 if b >= 2:
-                    configs.append((f"2dev-b{b}", lambda b=b: [launch(n, m, 0, b, 2, s)]))
-        configs.append(("2proc", lambda: [launch(n, m // 2, 0, 1, 1, s, core=0),
-                                          launch(n, m - m // 2, m // 2, 1, 1, s, core=1)]))
+                    configs.append((f"2dev-b{b}", lambda b=b: [start(n, m, 0, b, 2, s)]))
+        configs.append(("2proc", lambda: [start(n, m // 2, 0, 1, 1, s, core=0),
+                                          start(n, m - m // 2, m // 2, 1, 1, s, core=1)]))
         for b in args.batches:
             if 2 <= b <= m:
-                configs.append((f"2dist-b{b}", lambda b=b: [launch(n, m, 0, b, 1, s, core=k, port=PORT, process_id=k)
+                configs.append((f"2dist-b{b}", lambda b=b: [start(n, m, 0, b, 1, s, core=k, port=PORT, process_id=k)
                                                             for k in (0, 1)]))
         if args.configs:
             configs = [c for c in configs if c[0] == "pinned" or c[0] in args.configs]
         base = None
-        for name, start in configs:
-            out = collect(start())
+        for name, begin in configs:
+            out = collect(begin())
             rate = m / out["run_s"] * 3600
             base = rate if base is None else base
             steps = "/".join(str(x) for x in out["steps"])
