@@ -92,7 +92,7 @@ def _convergence(study):
     mean = [_mean([r.fmax for r in runs if r.n_cells == n]) for n in sizes]
     spread = [float(np.std([r.fmax for r in runs if r.n_cells == n])) for n in sizes]
     ok = abs(mean[-1] - mean[-2]) < abs(mean[1] - mean[0]) and (study.replicates < 2 or spread[-1] <= spread[0])
-    return (f"Fmax mean by N {dict(zip(sizes, np.round(mean, 6)))}, spread {np.round(spread, 6).tolist()} "
+    return (f"Fmax mean by N {dict(zip(map(int, sizes), np.round(mean, 6).tolist()))}, spread {np.round(spread, 6).tolist()} "
             "(rule: the last change below the first, the spread not growing)"), _verdict(ok)
 
 

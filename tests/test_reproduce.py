@@ -39,6 +39,7 @@ def test_every_claim_gets_a_verdict_with_evidence(study):
     assert [c[0] for c in claims] == list(range(1, len(CLAIMS) + 1)) == list(range(1, 14))
     for number, text, evidence, verdict in claims:
         assert verdict in ("pass", "fail", "not run") and evidence, (number, evidence)
+        assert "np." not in evidence, evidence  # plain numbers, not numpy reprs
     # Everything this study ran is judged (only N-independence above 5000 is out of reach).
     assert all(c[3] != "not run" for c in claims), [c for c in claims if c[3] == "not run"]
 
