@@ -13,6 +13,9 @@ process, and reports run time without compilation and the steps each member took
 * ``1dev-bB``: one XLA device, batches of B members vmapped;
 * ``2dev-bB``: two XLA host devices (``jax_num_cpu_devices=2``), the member axis sharded;
 * ``2proc``: two processes, each pinned to its own core, each running half of the members;
+* ``pool-bB``: ``simulate_ensemble(processes=2)``, the default of ``jaxcrush sweep`` and
+  ``reproduce`` on a CPU: one unpinned parent spawns two worker processes pinned to their
+  cores, which take batches of B members as they become free (spawn and import included);
 * ``2dist-bB``: two processes, each pinned to its own core, joined by ``jax.distributed``
   (coordinator on 127.0.0.1, gloo collectives): one ensemble whose batches of B members are
   sharded over the two processes' devices, in lockstep (the multi-host layout of
@@ -49,16 +52,18 @@ def worker(args) -> None:
                for s in range(args.first, args.first + args.count)]
     t0 = time.perf_counter()
     results = jc.simulate_ensemble(members, batch_size=args.batch, max_displacement=1.0, stop_after_peak=None,
-                                   max_steps=args.steps, records_per_chunk=args.records_per_chunk, progress=False)
+                                   max_steps=args.steps, records_per_chunk=args.records_per_chunk, progress=False,
+                                   processes=args.processes)
     total = time.perf_counter() - t0
     compile_s = results[0].compile_time
     print(json.dumps({"run_s": total - compile_s, "compile_s": compile_s, "steps": [r.steps for r in results]}))
 
 
-def launch(cells, count, first, batch, devices, steps, records, core=None, port=0, process_id=0):
+def launch(cells, count, first, batch, devices, steps, records, core=None, port=0, process_id=0, processes=1):
     cmd = [sys.executable, os.path.abspath(__file__), "--worker", "--cells", str(cells), "--count", str(count),
            "--first", str(first), "--batch", str(batch), "--devices", str(devices), "--steps", str(steps),
-           "--port", str(port), "--process-id", str(process_id), "--records-per-chunk", str(records)]
+           "--port", str(port), "--process-id", str(process_id), "--records-per-chunk", str(records),
+           "--processes", str(processes)]
     if core is not None:
         cmd = ["taskset", "-c", str(core)] + cmd
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
@@ -83,6 +88,7 @@ def main():
     ap.add_argument("--devices", type=int, default=1, help=argparse.SUPPRESS)
     ap.add_argument("--port", type=int, default=0, help=argparse.SUPPRESS)
     ap.add_argument("--process-id", type=int, default=0, help=argparse.SUPPRESS)
+    ap.add_argument("--processes", type=int, default=1, help=argparse.SUPPRESS)
     ap.add_argument("--configs", nargs="+", default=None,
                     help="run only these configurations (names as in the table) beside the pinned baseline")
     ap.add_argument("--records-per-chunk", type=int, default=5,
@@ -111,6 +117,9 @@ def main():
                     configs.append((f"2dev-b{b}", lambda b=b: [start(n, m, 0, b, 2, s)]))
         configs.append(("2proc", lambda: [start(n, m // 2, 0, 1, 1, s, core=0),
                                           start(n, m - m // 2, m // 2, 1, 1, s, core=1)]))
+        for b in args.batches:
+            if b <= m:
+                configs.append((f"pool-b{b}", lambda b=b: [start(n, m, 0, b, 1, s, processes=2)]))
         for b in args.batches:
             if 2 <= b <= m:
                 configs.append((f"2dist-b{b}", lambda b=b: [start(n, m, 0, b, 1, s, core=k, port=PORT, process_id=k)

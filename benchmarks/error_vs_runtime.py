@@ -2,6 +2,12 @@
 
     python benchmarks/error_vs_runtime.py [--quick] [--sizes 500 2000] [--scenes alpha0 alpha60]
                                           [--cases A B] [--variants NAME ...] [--results FILE]
+                                          [--json FILE]
+    python benchmarks/error_vs_runtime.py --tables-from FILE ... [--quick] [--results FILE]
+
+The grid's parts can run in separate processes (one per core, ``taskset -c K``, each with
+its own ``--json`` log and ``--results`` scratch file); ``--tables-from`` then writes the
+tables, the plot and the choice from their logs.
 
 For each scene (N cells, alpha, case): a tightly converged float64 reference (APGD with a
 high iteration cap at the faithful explicit scheme, and the same at twice the cap to show
@@ -61,9 +67,9 @@ VARIANTS = {
     "compliant contacts kappa=1e4": ({"contact_stiffness": 1e4}, {}),
     "float32": ({"dtype": "float32"}, {}),
 }
-QUICK_VARIANTS = ("default", "apgd K=50", "apgd K=200", "jacobi K=100", "apgd K=100 cold start",
-                  "3 points per face", "implicit dashpots K=100", "implicit dashpots K=300",
-                  "compliant contacts kappa=100", "float32")
+QUICK_VARIANTS = ("default", "apgd K=50", "apgd K=200", "chebyshev K=50", "chebyshev K=100", "jacobi K=100",
+                  "apgd K=100 cold start", "3 points per face", "implicit dashpots K=100",
+                  "implicit dashpots K=200", "implicit dashpots K=300", "compliant contacts kappa=100", "float32")
 BEGIN, END = "<!-- error_vs_runtime: begin -->", "<!-- error_vs_runtime: end -->"
 
 
@@ -101,6 +107,7 @@ def compare(res, ref) -> dict:
 
 
 def measure(tess, alpha, case, variants, reference_iterations, log):
+    """The rows of one scene: reference, check, then each variant, logged as they finish."""
     rows = []
     ref_scene = make_scene(alpha, case, solver=jc.Solver(max_iter=reference_iterations))
     ref = run(tess, ref_scene)
@@ -188,6 +195,8 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--results", default=str(pathlib.Path(__file__).with_name("RESULTS.md")))
     ap.add_argument("--json", default=None, help="append one JSON line per run to this file")
+    ap.add_argument("--tables-from", nargs="+", default=None,
+                    help="write the tables from these --json logs instead of running")
     args = ap.parse_args()
     sizes = args.sizes or ([80] if args.quick else [500, 2000])
     ref_k = args.reference_iterations or (500 if args.quick else 1000)
@@ -198,27 +207,37 @@ def main():
     machine = describe_machine()
     print(machine, flush=True)
 
-    def log(row):
-        print(json.dumps(row), flush=True)
-        if args.json:
-            with open(args.json, "a") as f:
-                f.write(json.dumps(row) + "\n")
-
     results = {}
-    for n in sizes:
+    if args.tables_from:
+        for path in args.tables_from:
+            for line in pathlib.Path(path).read_text().splitlines():
+                row = json.loads(line)
+                results.setdefault(row.pop("scene"), []).append(row)
+        machine = f"# {next(iter(results.values()))[0].pop('machine')}"
+    for n in [] if args.tables_from else sizes:
         tess = jc.tessellate_cylinder(n, seed=args.seed)
         for scene in args.scenes:
             for case in args.cases:
                 key = f"N={n} {scene} case {case}"
                 print(f"## {key}", flush=True)
+
+                def log(row, key=key):
+                    print(json.dumps(row), flush=True)
+                    if args.json:
+                        with open(args.json, "a") as f:
+                            f.write(json.dumps({"scene": key, "machine": machine.lstrip("# "), **row}) + "\n")
+
                 results[key] = measure(tess, SCENES[scene], case, variants, ref_k, log)
+    for rows in results.values():
+        for r in rows:
+            r.pop("machine", None)
     chosen = choose(results)
     png = pathlib.Path(args.results).with_name("error_vs_runtime.png")
     pareto_plot(results, png)
     text = [f"## Error against run time (`benchmarks/error_vs_runtime.py{' --quick' if args.quick else ''}`)",
             "", machine.lstrip("# "), "",
-            f"Reference: float64, the faithful explicit scheme, APGD {ref_k} iterations per step; "
-            f"the check row doubles the cap. Pareto plot: `{png.name}`.", ""]
+            "Reference (first row of each table): float64, the faithful explicit scheme, APGD with a "
+            f"high iteration cap; the check row doubles the cap. Pareto plot: `{png.name}`.", ""]
     for key, rows in results.items():
         text += [f"### {key}", "", table(rows), ""]
     text.append(f"Fastest setting within 1 % on Fmax and 2 % on delta_crit everywhere: **{chosen}**.")

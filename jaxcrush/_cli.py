@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import os
 import pathlib
 import sys
 import time
@@ -83,15 +82,18 @@ def _cmd_sweep(args) -> int:
 
     cfg = load_toml(args.config)
     if not args.distributed:
-        _use_host_devices(args.devices)
+        processes = _layout(args)
+    elif args.processes not in (None, 1):
+        raise ValueError(f"--distributed runs one process per host; --processes must be 1, got {args.processes}")
     else:
+        processes = 1
         # CPU processes exchange the records through gloo (no effect on GPUs). Under SLURM
         # jax.distributed finds the coordinator and this process's rank itself.
         jax.config.update("jax_cpu_collectives_implementation", "gloo")
         jax.distributed.initialize(coordinator_address=args.coordinator, num_processes=args.num_processes,
                                    process_id=args.process_id)
     try:
-        run_sweep(cfg, args.out, resume=args.resume, progress=not args.quiet)
+        run_sweep(cfg, args.out, resume=args.resume, progress=not args.quiet, processes=processes)
     except KeyboardInterrupt:
         print(f"interrupted: the finished members are in {args.out}; rerun with --resume for the rest",
               file=sys.stderr)
@@ -100,13 +102,34 @@ def _cmd_sweep(args) -> int:
     return 0
 
 
-def _use_host_devices(n: int | None) -> None:
-    """On a CPU, one XLA host device per core (or ``n``), each running its own members: the
-    fastest single-process layout (benchmarks/RESULTS.md, ensembles); no effect on GPUs."""
+def _layout(args) -> int:
+    """The worker processes of a sweep or study (``--processes``, ``--devices``): by default
+    on a CPU with several cores one pinned process per core, the fastest layout measured
+    (benchmarks/RESULTS.md, ensembles); on a GPU, or with ``--devices``, this process alone."""
+    import jax
+
+    from ._pool import available_cores
+
+    if args.processes is not None and not args.processes >= 1:
+        raise ValueError(f"--processes must be >= 1, got {args.processes}")
+    if args.devices is not None:
+        if args.processes not in (None, 1):
+            raise ValueError(f"--devices runs one process; --processes must be 1 beside it, got {args.processes}")
+        _use_host_devices(args.devices)
+        return 1
+    if args.processes is not None:
+        return args.processes
+    cores = len(available_cores())
+    return cores if cores > 1 and jax.default_backend() == "cpu" else 1
+
+
+def _use_host_devices(n: int) -> None:
+    """On a CPU, ``n`` XLA host devices in this process, the member axis sharded over them;
+    no effect on GPUs."""
     import jax
 
     try:
-        jax.config.update("jax_num_cpu_devices", n or len(os.sched_getaffinity(0)))
+        jax.config.update("jax_num_cpu_devices", n)
     except RuntimeError:  # JAX already in use in this process (e.g. main() from Python)
         print(f"jaxcrush: JAX is already initialised; running on its {len(jax.devices())} device(s)",
               file=sys.stderr)
@@ -205,9 +228,8 @@ def _cmd_reproduce(args) -> int:
     alphas = PAPER_ALPHAS if args.alphas is None else tuple(np.radians(args.alphas))
     print(f"the paper's study at N = {args.cells}, {args.replicates} replicate(s), alphas "
           f"{np.round(np.degrees(alphas), 1).tolist()} deg, sizes {args.sizes or []}")
-    _use_host_devices(args.devices)
     study = run_study(args.cells, args.replicates, alphas=alphas, sizes=tuple(args.sizes or ()),
-                      batch_size=args.batch_size)
+                      batch_size=args.batch_size, processes=_layout(args))
     study.command = " ".join(["jaxcrush reproduce"] + sys.argv[2:]) if args.command_line is None else args.command_line
     path = write_report(study, args.out)
     print(f"wrote {path} and the figures in {args.out} ({study.wall_time:.0f} s)")
@@ -237,8 +259,10 @@ def main(argv=None) -> int:
     sw.add_argument("--out", default="sweep.h5", help="the HDF5 store")
     sw.add_argument("--resume", action="store_true", help="run only the members missing from --out")
     sw.add_argument("--quiet", action="store_true", help="no progress bar")
+    sw.add_argument("--processes", type=int, default=None,
+                    help="worker processes, each pinned to a core (default on a CPU: one per available core)")
     sw.add_argument("--devices", type=int, default=None,
-                    help="XLA host devices on a CPU (default: one per available core)")
+                    help="instead of worker processes, this many XLA host devices in one process")
     sw.add_argument("--distributed", action="store_true",
                     help="one process per host through jax.distributed (SLURM detected); docs/cluster.md")
     sw.add_argument("--coordinator", default=None, help="HOST:PORT of process 0 (without SLURM)")
@@ -273,8 +297,10 @@ def main(argv=None) -> int:
                      help="lateral-contact half angles in degrees (default: 0 to 60 in steps of 10)")
     rep.add_argument("--sizes", type=int, nargs="+", default=None, help="N of the size sweep (alpha = 0, case A)")
     rep.add_argument("--out", default="reproduction", help="output directory")
+    rep.add_argument("--processes", type=int, default=None,
+                     help="worker processes, each pinned to a core (default on a CPU: one per available core)")
     rep.add_argument("--devices", type=int, default=None,
-                     help="XLA host devices on a CPU (default: one per available core)")
+                     help="instead of worker processes, this many XLA host devices in one process")
     rep.add_argument("--batch-size", type=int, default=None,
                      help="members vmapped together (default: one per device; more on a GPU)")
     rep.add_argument("--study", default=None,

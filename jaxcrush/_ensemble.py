@@ -18,6 +18,7 @@ of zeta0 run after an ensemble of their unshifted scenes, which gives each its z
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import time as _time
 from collections.abc import Callable, Sequence
@@ -29,6 +30,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from ._model import capacities, pad_model, to_device
 from ._params import Params, stack_params
+from ._pool import imap_processes
 from ._records import run_records
 from ._scene import Scene, Wall
 from ._simulate import (Result, RunTracker, cast_params, check_loading, check_run_control, prepare_host,
@@ -69,7 +71,7 @@ def simulate_ensemble(members: Sequence[Member], *, batch_size: int | None = Non
                       stop_after_peak: float | None = 0.3, record_interval: float = 2e-5,
                       records_per_chunk: int = 20, max_steps: int | None = None,
                       on_result: Callable[[int, Result], None] | None = None,
-                      progress: bool = True) -> list[Result]:
+                      progress: bool = True, processes: int = 1) -> list[Result]:
     """Run every member (the run control of ``simulate``) and return their results in order.
 
     Args:
@@ -84,10 +86,18 @@ def simulate_ensemble(members: Sequence[Member], *, batch_size: int | None = Non
         on_result: called as ``on_result(index, result)`` as soon as each member finishes
             (for example to store it), in finishing order; on every process of a
             multi-process run (``jax.process_index()`` tells them apart).
+        processes: on a CPU, run the batches in this many worker processes, each pinned to
+            its own core (``_pool``; the fastest layout on a multi-core CPU, see
+            benchmarks/RESULTS.md) and each on one device, instead of in this process on
+            ``devices``; results are the same. Call it from a script only under
+            ``if __name__ == "__main__":`` (the workers are spawned).
         The other arguments are those of ``simulate``.
     """
     check_run_control(max_displacement, stop_after_peak, record_interval, records_per_chunk)
-    devices = list(jax.devices() if devices is None else devices)
+    _check_processes(processes, devices)
+    devices = list(jax.devices() if devices is None or processes > 1 else devices)
+    if processes > 1:
+        devices = devices[:1]  # each worker's own device
     if batch_size is None:
         batch_size = len(devices)
     if not (isinstance(batch_size, int) and batch_size >= 1):
@@ -107,7 +117,8 @@ def simulate_ensemble(members: Sequence[Member], *, batch_size: int | None = Non
         caps.append(capacities(host))
     control = dict(dt=dt, dt_safety=dt_safety, max_displacement=max_displacement, stop_after_peak=stop_after_peak,
                    record_interval=record_interval, records_per_chunk=records_per_chunk, max_steps=max_steps)
-    zeta0 = _zeta0s(members, dict(control, batch_size=batch_size, devices=devices, progress=progress))
+    zeta0 = _zeta0s(members, dict(control, batch_size=batch_size, devices=None if processes > 1 else devices,
+                                  progress=progress, processes=processes))
     for i in np.flatnonzero(np.isfinite(zeta0)):
         # The shifted scene may have other wall candidates than the unshifted one: rebuild.
         members[i] = dataclasses.replace(members[i], scene=members[i].scene.with_zeta0(float(zeta0[i])))
@@ -115,30 +126,52 @@ def simulate_ensemble(members: Sequence[Member], *, batch_size: int | None = Non
                                      dt_safety=dt_safety)
         limits[i], caps[i] = info["dt_limit"], capacities(host)
 
-    results: list[Result | None] = [None] * len(members)
-    bar = _progress(progress, len(members))
-    for scene, index in _groups(members):
+    batches = []
+    for group, (scene, index) in enumerate(_groups(members)):
         # One program per group: common capacities, time step and batch length.
         group_caps = {k: max(caps[i][k] for i in index) for k in caps[index[0]]}
         group_dt = dt if dt is not None else dt_safety * min(limits[i] for i in index)
         length = min(batch_size, -(-len(index) // len(devices)) * len(devices))
         velocity = max(float(np.max(members[i].params.velocity)) for i in index)
         record_every = steps_per_record(record_interval, velocity, group_dt)
-        program = _Program(scene, devices, records_per_chunk, record_every)
-        for start in range(0, len(index), length):
-            batch = index[start:start + length]
-            done = _run_batch(program, [members[i] for i in batch], length, group_caps, group_dt,
-                              max_displacement, stop_after_peak, max_steps)
-            for j, result in done:
-                result = dataclasses.replace(result, zeta0=float(zeta0[batch[j]]))
-                results[batch[j]] = result
-                if on_result is not None:
-                    on_result(batch[j], result)
-                if bar is not None:
-                    bar.update(1)
+        batches += [_Batch(group, scene, tuple(index[start:start + length]),
+                           [members[i] for i in index[start:start + length]], length, group_caps, group_dt,
+                           records_per_chunk, record_every, max_displacement, stop_after_peak, max_steps)
+                    for start in range(0, len(index), length)]
+    results: list[Result | None] = [None] * len(members)
+    bar = _progress(progress, len(members))
+    if processes > 1:
+        finished = ((batches[n], item) for n, item in imap_processes(_run_batch, batches, processes))
+    else:
+        cache = {"devices": devices}
+        finished = ((batch, item) for batch in batches for item in _run_batch(batch, cache))
+    with contextlib.closing(finished):
+        for batch, (j, result) in finished:
+            i = batch.index[j]
+            results[i] = dataclasses.replace(result, zeta0=float(zeta0[i]))
+            if on_result is not None:
+                on_result(i, results[i])
+            if bar is not None:
+                bar.update(1)
     if bar is not None:
         bar.close()
     return results
+
+
+def _check_processes(processes, devices) -> None:
+    if not (isinstance(processes, int) and processes >= 1):
+        raise ValueError(f"processes must be an integer >= 1, got {processes!r}")
+    if processes == 1:
+        return
+    if devices is not None:
+        raise ValueError("devices and processes > 1 exclude each other: each worker process runs on its own "
+                         "device")
+    if jax.process_count() > 1:
+        raise ValueError(f"processes must be 1 in a jax.distributed run ({jax.process_count()} processes "
+                         f"already share the work), got {processes}")
+    if jax.default_backend() != "cpu":
+        raise ValueError(f"processes > 1 runs members on CPU cores; on {jax.default_backend()} use "
+                         f"processes=1 (the devices), got processes={processes}")
 
 
 def _groups(members: list[Member], size_ratio: float = SIZE_RATIO) -> list[tuple[Scene, list[int]]]:
@@ -184,6 +217,25 @@ def _zeta0s(members: list[Member], options: dict) -> np.ndarray:
     return out
 
 
+@dataclasses.dataclass(frozen=True)
+class _Batch:
+    """One batch of a group: ``members`` (the ensemble's ``index``) padded to ``caps``, run
+    ``length`` wide at time step ``dt`` by the group's program."""
+
+    group: int
+    scene: Scene
+    index: tuple
+    members: list
+    length: int
+    caps: dict
+    dt: float
+    records_per_chunk: int
+    record_every: int
+    max_displacement: float
+    stop_after_peak: float | None
+    max_steps: int | None
+
+
 class _Program:
     """The vmapped, sharded chunk of one group, compiled at its first batch."""
 
@@ -204,12 +256,16 @@ class _Program:
         return self.compiled(model, params, state)
 
 
-def _run_batch(program, members, length, caps, dt, max_displacement, stop_after_peak, max_steps):
-    """Yield ``(position in batch, Result)`` as the members of one batch finish."""
-    scene = program.scene
+def _run_batch(batch: _Batch, cache: dict):
+    """Yield ``(position in batch, Result)`` as the members of one batch finish; ``cache``
+    holds the programs by group (and ``"devices"``, default this process's first device)."""
+    if batch.group not in cache:
+        devices = cache.get("devices", jax.devices()[:1])
+        cache[batch.group] = _Program(batch.scene, devices, batch.records_per_chunk, batch.record_every)
+    program, scene, members, caps, length = cache[batch.group], batch.scene, batch.members, batch.caps, batch.length
     hosts, infos = [], []
     for m in members:
-        host, _, info = prepare_host(m.tessellation, m.scene, m.params, dt=dt, force_dt=True)
+        host, _, info = prepare_host(m.tessellation, m.scene, m.params, dt=batch.dt, force_dt=True)
         hosts.append(pad_model(host, **caps))
         infos.append(info)
     # Fill the batch up to its length with copies of the last member (ignored).
@@ -223,7 +279,7 @@ def _run_batch(program, members, length, caps, dt, max_displacement, stop_after_
     # Every array (records included) has the member axis first: shard it over the devices.
     model, params, state = _to_global((model, params, state), program.sharding)
 
-    trackers = [RunTracker(check_loading(m.scene), max_displacement, stop_after_peak, max_steps)
+    trackers = [RunTracker(check_loading(m.scene), batch.max_displacement, batch.stop_after_peak, batch.max_steps)
                 for m in members]
     compiles_here = program.compiled is None
     t0 = _time.perf_counter()

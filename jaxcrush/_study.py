@@ -174,7 +174,7 @@ def run_study(cells: int, replicates: int, alphas=PAPER_ALPHAS, sizes=(), four_a
     default one per device, sharded over the devices), in two passes: first the alpha sweep,
     the unshifted 4-contact runs and the size sweep, then the shifted 4-contact runs, whose
     zeta0 is the first peak of their grain's unshifted run. ``run_control``: the run control
-    of ``simulate_ensemble`` (``max_displacement``, ``dt_safety``, ...).
+    of ``simulate_ensemble`` (``max_displacement``, ``dt_safety``, ``processes``, ...).
     """
     if not (isinstance(cells, int) and cells >= 20):
         raise ValueError(f"cells must be an integer >= 20, got {cells!r}")

@@ -30,9 +30,11 @@ def load_toml(path) -> dict:
     return parse_config(raw)
 
 
-def run_sweep(cfg: dict, out, *, resume: bool = False, progress: bool = True, log=print) -> list[str]:
+def run_sweep(cfg: dict, out, *, resume: bool = False, progress: bool = True, log=print,
+              processes: int = 1) -> list[str]:
     """Run the members of the parsed configuration ``cfg`` missing from the store ``out``
     (all of them unless ``resume``), storing each as it finishes; returns the keys run.
+    ``processes``: worker processes (``simulate_ensemble``); this process alone writes.
 
     An existing store is refused without ``resume``, and with ``resume`` when it was written
     for another configuration. Ctrl-C stops the sweep; every finished member stays stored.
@@ -63,5 +65,6 @@ def run_sweep(cfg: dict, out, *, resume: bool = False, progress: bool = True, lo
     run = cfg["run"]
     simulate_ensemble(members, batch_size=run["batch_size"], max_displacement=run["max_displacement"],
                       stop_after_peak=run["stop_after_peak"], record_interval=run["record_interval"],
-                      records_per_chunk=run["records_per_chunk"], on_result=store, progress=progress)
+                      records_per_chunk=run["records_per_chunk"], on_result=store, progress=progress,
+                      processes=processes)
     return [s.key for s in todo]

@@ -34,6 +34,22 @@ def max_difference(results, ms):
     return worst
 
 
+def pool_work(task, cache):
+    """A task of ``imap_processes`` (tests/test_ensemble.py): yields ``task`` items, counting
+    its calls in ``cache``; task -1 raises, task -2 kills its worker (after a second, so that
+    the items of its earlier tasks have reached the parent)."""
+    cache["calls"] = cache.get("calls", 0) + 1
+    if task == -1:
+        raise ArithmeticError("task -1 fails")
+    if task == -2:
+        import os
+        import time
+
+        time.sleep(1.0)
+        os._exit(3)
+    yield from range(task)
+
+
 if __name__ == "__main__":
     jax.config.update("jax_num_cpu_devices", int(sys.argv[1]))
     if len(sys.argv) > 3:

@@ -88,6 +88,24 @@ def test_sweep_interrupted_then_resumed(tmp_path):
     assert members["m00003"].label == {"cells": 24, "alpha_deg": 30.0, "seed": 1}
 
 
+def test_sweep_in_worker_processes_interrupted(tmp_path):
+    # Ctrl-C in the parent (here: raised by its log) stops the workers; what the parent
+    # stored stays, and no worker outlives the sweep.
+    import multiprocessing
+
+    cfg = parse_config(SMALL)
+    out = tmp_path / "s.h5"
+
+    def stop_after_first(line):
+        if line.startswith("  m0000"):
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(cfg, out, progress=False, log=stop_after_first, processes=2)
+    assert len(read_store(out, members=False)[1]) == 1
+    assert multiprocessing.active_children() == []
+
+
 def test_cli_sweep_plot_export(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     (tmp_path / "s.toml").write_text('[grain]\ncells = 24\nseed = [0, 1]\n[run]\nmax_displacement = 4e-4\n')
@@ -117,6 +135,9 @@ def test_cli_sweep_plot_export(tmp_path, monkeypatch):
     assert len(cells) == 24
     (tmp_path / "bad.toml").write_text("[grain]\ncels = 24\n")
     assert main(["sweep", "bad.toml"]) == 2
+    assert main(["sweep", "s.toml", "--out", "t.h5", "--processes", "0"]) == 2
+    assert main(["sweep", "s.toml", "--out", "t.h5", "--processes", "2", "--devices", "2"]) == 2
+    assert not (tmp_path / "t.h5").exists()
     assert not (tmp_path / "sweep.h5").exists()
     assert main(["plot", "s.h5", "--member", "m9"]) == 2
     with pytest.raises(ValueError, match="no such configuration file"):

@@ -8,14 +8,17 @@ import subprocess
 import sys
 import types
 
+import jax
+import numpy as np
 import pytest
 
 import jaxcrush as jc
 from jaxcrush._ensemble import _groups, batch_key
+from jaxcrush._pool import imap_processes
 
 WORKER = pathlib.Path(__file__).with_name("_ensemble_worker.py")
 sys.path.insert(0, str(WORKER.parent))
-from _ensemble_worker import CONTROL, max_difference, members  # noqa: E402
+from _ensemble_worker import CONTROL, max_difference, members, pool_work  # noqa: E402
 
 
 def test_members_equal_their_single_runs():
@@ -67,6 +70,31 @@ def test_two_processes_on_localhost_equal_single_runs():
     assert report["statuses"] == ["max steps"] * 3 and report["difference"] < 1e-11
 
 
+def test_worker_processes_equal_the_in_process_run():
+    # Two spawned workers, each pinned to a core, take the batches as they become free; the
+    # same programs (capacities, time step, batch length) as in this process.
+    ms = members(3)
+    seen = []
+    pooled = jc.simulate_ensemble(ms, batch_size=1, processes=2, on_result=lambda i, r: seen.append(i), **CONTROL)
+    local = jc.simulate_ensemble(ms, batch_size=1, **CONTROL)
+    assert sorted(seen) == [0, 1, 2]
+    for a, b in zip(pooled, local):
+        assert a.dt == b.dt and a.steps == b.steps and a.status == b.status
+        for x, y in ((a.wall_normal_force, b.wall_normal_force), (a.displacement, b.displacement)):
+            assert np.max(np.abs(x - y)) <= 1e-12 * np.max(np.abs(y))
+
+
+def test_worker_failures_stop_the_pool_with_a_clear_error():
+    assert sorted(imap_processes(pool_work, [2, 0, 3], 2)) == [(0, 0), (0, 1), (2, 0), (2, 1), (2, 2)]
+    with pytest.raises(RuntimeError, match="failed on task 1:(.|\n)*ArithmeticError: task -1 fails"):
+        list(imap_processes(pool_work, [1, -1], 1))
+    got = []
+    with pytest.raises(RuntimeError, match=r"jaxcrush-worker-0 \(pid \d+\) died with exit code 3"):
+        for item in imap_processes(pool_work, [2, -2, 5], 1):
+            got.append(item)
+    assert got == [(0, 0), (0, 1)]  # what came back before the loss is kept
+
+
 def test_results_come_back_in_order_and_as_they_finish():
     ms = members(2)
     seen = []
@@ -96,3 +124,7 @@ def test_bad_member_is_refused_before_any_run():
         jc.simulate_ensemble([ms[0], bad], **CONTROL)
     with pytest.raises(ValueError, match="batch_size must be an integer >= 1, got 0"):
         jc.simulate_ensemble(ms, batch_size=0, **CONTROL)
+    with pytest.raises(ValueError, match="processes must be an integer >= 1, got 0"):
+        jc.simulate_ensemble(ms, processes=0, **CONTROL)
+    with pytest.raises(ValueError, match="devices and processes > 1 exclude each other"):
+        jc.simulate_ensemble(ms, processes=2, devices=jax.devices(), **CONTROL)
