@@ -30,7 +30,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from ._model import capacities, pad_model, to_device
 from ._params import Params, stack_params
-from ._pool import imap_processes
+from ._pool import WorkerPool
 from ._records import run_records
 from ._scene import Scene, Wall
 from ._simulate import (Result, RunTracker, cast_params, check_loading, check_run_control, prepare_host,
@@ -95,9 +95,22 @@ def simulate_ensemble(members: Sequence[Member], *, batch_size: int | None = Non
     """
     check_run_control(max_displacement, stop_after_peak, record_interval, records_per_chunk)
     _check_processes(processes, devices)
-    devices = list(jax.devices() if devices is None or processes > 1 else devices)
-    if processes > 1:
-        devices = devices[:1]  # each worker's own device
+    options = dict(batch_size=batch_size, devices=devices, dt=dt, dt_safety=dt_safety,
+                   max_displacement=max_displacement, stop_after_peak=stop_after_peak,
+                   record_interval=record_interval, records_per_chunk=records_per_chunk, max_steps=max_steps,
+                   on_result=on_result, progress=progress)
+    if processes == 1:
+        return _simulate_ensemble(members, None, **options)
+    # Started first: the workers import JAX while this process prepares the members.
+    with WorkerPool(processes) as pool:
+        return _simulate_ensemble(members, pool, **options)
+
+
+def _simulate_ensemble(members, pool: WorkerPool | None, *, batch_size, devices, dt, dt_safety, max_displacement,
+                       stop_after_peak, record_interval, records_per_chunk, max_steps, on_result, progress):
+    """``simulate_ensemble``, its batches run here on ``devices`` or, with a ``pool``, by its
+    workers, each on its own device."""
+    devices = list(jax.devices() if devices is None else devices) if pool is None else jax.devices()[:1]
     if batch_size is None:
         batch_size = len(devices)
     if not (isinstance(batch_size, int) and batch_size >= 1):
@@ -117,8 +130,8 @@ def simulate_ensemble(members: Sequence[Member], *, batch_size: int | None = Non
         caps.append(capacities(host))
     control = dict(dt=dt, dt_safety=dt_safety, max_displacement=max_displacement, stop_after_peak=stop_after_peak,
                    record_interval=record_interval, records_per_chunk=records_per_chunk, max_steps=max_steps)
-    zeta0 = _zeta0s(members, dict(control, batch_size=batch_size, devices=None if processes > 1 else devices,
-                                  progress=progress, processes=processes))
+    zeta0 = _zeta0s(members, pool, dict(control, batch_size=batch_size, devices=None if pool else devices,
+                                        progress=progress, on_result=None))
     for i in np.flatnonzero(np.isfinite(zeta0)):
         # The shifted scene may have other wall candidates than the unshifted one: rebuild.
         members[i] = dataclasses.replace(members[i], scene=members[i].scene.with_zeta0(float(zeta0[i])))
@@ -127,21 +140,21 @@ def simulate_ensemble(members: Sequence[Member], *, batch_size: int | None = Non
         limits[i], caps[i] = info["dt_limit"], capacities(host)
 
     batches = []
-    for group, (scene, index) in enumerate(_groups(members)):
+    for scene, index in _groups(members):
         # One program per group: common capacities, time step and batch length.
         group_caps = {k: max(caps[i][k] for i in index) for k in caps[index[0]]}
         group_dt = dt if dt is not None else dt_safety * min(limits[i] for i in index)
         length = min(batch_size, -(-len(index) // len(devices)) * len(devices))
         velocity = max(float(np.max(members[i].params.velocity)) for i in index)
         record_every = steps_per_record(record_interval, velocity, group_dt)
-        batches += [_Batch(group, scene, tuple(index[start:start + length]),
+        batches += [_Batch(scene, tuple(index[start:start + length]),
                            [members[i] for i in index[start:start + length]], length, group_caps, group_dt,
                            records_per_chunk, record_every, max_displacement, stop_after_peak, max_steps)
                     for start in range(0, len(index), length)]
     results: list[Result | None] = [None] * len(members)
     bar = _progress(progress, len(members))
-    if processes > 1:
-        finished = ((batches[n], item) for n, item in imap_processes(_run_batch, batches, processes))
+    if pool is not None:
+        finished = ((batches[n], item) for n, item in pool.imap(_run_batch, batches))
     else:
         cache = {"devices": devices}
         finished = ((batch, item) for batch in batches for item in _run_batch(batch, cache))
@@ -194,7 +207,7 @@ def _groups(members: list[Member], size_ratio: float = SIZE_RATIO) -> list[tuple
     return out
 
 
-def _zeta0s(members: list[Member], options: dict) -> np.ndarray:
+def _zeta0s(members: list[Member], pool: WorkerPool | None, options: dict) -> np.ndarray:
     """``[len(members)]`` zeta0 of each member whose scene has wall gaps in units of zeta0 (nan
     for the others): the delta_crit of its unshifted scene, run as an ensemble first, once for
     members that share the tessellation, unshifted scene and params."""
@@ -209,7 +222,7 @@ def _zeta0s(members: list[Member], options: dict) -> np.ndarray:
         return out
     runs = [Member(members[index[0]].tessellation, key[1], members[index[0]].params,
                    {**members[index[0]].label, "zeta0_of": "unshifted"}) for key, index in bases.items()]
-    for index, base in zip(bases.values(), simulate_ensemble(runs, **options)):
+    for index, base in zip(bases.values(), _simulate_ensemble(runs, pool, **options)):
         try:
             out[index] = zeta0_of(base)
         except ValueError as err:
@@ -222,7 +235,6 @@ class _Batch:
     """One batch of a group: ``members`` (the ensemble's ``index``) padded to ``caps``, run
     ``length`` wide at time step ``dt`` by the group's program."""
 
-    group: int
     scene: Scene
     index: tuple
     members: list
@@ -258,11 +270,13 @@ class _Program:
 
 def _run_batch(batch: _Batch, cache: dict):
     """Yield ``(position in batch, Result)`` as the members of one batch finish; ``cache``
-    holds the programs by group (and ``"devices"``, default this process's first device)."""
-    if batch.group not in cache:
-        devices = cache.get("devices", jax.devices()[:1])
-        cache[batch.group] = _Program(batch.scene, devices, batch.records_per_chunk, batch.record_every)
-    program, scene, members, caps, length = cache[batch.group], batch.scene, batch.members, batch.caps, batch.length
+    holds the compiled programs (and ``"devices"``, default this process's first device)."""
+    # What fixes the compiled program (a worker's cache outlives one ensemble: the zeta0 runs).
+    key = (batch.scene, batch.records_per_chunk, batch.record_every, batch.length, tuple(sorted(batch.caps.items())))
+    if key not in cache:
+        cache[key] = _Program(batch.scene, cache.get("devices", jax.devices()[:1]), batch.records_per_chunk,
+                              batch.record_every)
+    program, scene, members, caps, length = cache[key], batch.scene, batch.members, batch.caps, batch.length
     hosts, infos = [], []
     for m in members:
         host, _, info = prepare_host(m.tessellation, m.scene, m.params, dt=batch.dt, force_dt=True)

@@ -18,7 +18,7 @@ import signal
 import traceback
 from collections.abc import Callable, Iterator, Sequence
 
-__all__ = ["available_cores", "imap_processes"]
+__all__ = ["available_cores", "WorkerPool"]
 
 
 def available_cores() -> list[int]:
@@ -26,57 +26,81 @@ def available_cores() -> list[int]:
     return sorted(os.sched_getaffinity(0))
 
 
-def imap_processes(work: Callable, tasks: Sequence, processes: int) -> Iterator[tuple[int, object]]:
-    """Run ``work(task, cache)`` for every task in ``processes`` worker processes and yield
-    ``(task index, item)`` for every item the generator ``work`` yields, as they arrive.
+class WorkerPool:
+    """``processes`` worker processes, started on entering the context (so that their start-up,
+    importing JAX, overlaps the caller's own preparations) and stopped on leaving it.
 
-    ``work`` must be a module-level function (it is pickled by reference); ``cache`` is a dict
-    that lives as long as its worker (for compiled programs). With at most as many processes
-    as available cores, worker ``k`` is pinned to the ``k``-th core.
+    ``imap(work, tasks)`` runs ``work(task, cache)`` for every task and yields ``(task index,
+    item)`` for every item the generator ``work`` yields, as they arrive. ``work`` must be a
+    module-level function (it is pickled by reference); ``cache`` is a dict that lives as long
+    as its worker (for compiled programs). With at most as many processes as available cores,
+    worker ``k`` is pinned to the ``k``-th core. A failed or abandoned ``imap`` stops the
+    workers.
     """
-    ctx = multiprocessing.get_context("spawn")
-    cores = available_cores()
-    todo, done = ctx.Queue(), ctx.Queue()
-    workers = [ctx.Process(target=_serve, args=(work, {cores[k]} if processes <= len(cores) else None, todo, done),
-                           daemon=True, name=f"jaxcrush-worker-{k}") for k in range(processes)]
-    for w in workers:
-        w.start()
-    try:
-        for n, task in enumerate(tasks):
-            todo.put((n, task))
-        for _ in workers:
-            todo.put(None)
-        pending = len(tasks)
-        while pending:
-            try:
-                n, kind, item = done.get(timeout=1.0)
-            except queue.Empty:
-                lost = [w for w in workers if w.exitcode not in (None, 0)]
-                if lost:
-                    raise RuntimeError(f"worker process {lost[0].name} (pid {lost[0].pid}) died with exit code "
-                                       f"{lost[0].exitcode}; its unfinished members are lost") from None
-                continue
-            if kind == "error":
-                raise RuntimeError(f"a worker process failed on task {n}:\n{item}")
-            if kind == "done":
-                pending -= 1
-            else:
-                yield n, item
-    finally:
-        for w in workers:
+
+    def __init__(self, processes: int):
+        self.processes = processes
+        self.workers: list = []
+
+    def __enter__(self):
+        ctx = multiprocessing.get_context("spawn")
+        cores = available_cores()
+        self.todo, self.done = ctx.Queue(), ctx.Queue()
+        try:
+            for k in range(self.processes):
+                w = ctx.Process(target=_serve, args=(self.todo, self.done), daemon=True, name=f"jaxcrush-worker-{k}")
+                # A new process inherits the affinity of the thread that starts it: every thread
+                # of the worker (XLA's, BLAS's) is then on its core from the start, as under taskset.
+                if self.processes <= len(cores):
+                    os.sched_setaffinity(0, {cores[k]})
+                try:
+                    w.start()
+                finally:
+                    os.sched_setaffinity(0, cores)
+                self.workers.append(w)
+        except BaseException:
+            self.__exit__(None, None, None)
+            raise
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for w in self.workers:
             if w.is_alive():
                 w.terminate()
-        for w in workers:
+        for w in self.workers:
             w.join()
+        self.workers = []
+
+    def imap(self, work: Callable, tasks: Sequence) -> Iterator[tuple[int, object]]:
+        for n, task in enumerate(tasks):
+            self.todo.put((work, n, task))
+        pending = len(tasks)
+        try:
+            while pending:
+                try:
+                    n, kind, item = self.done.get(timeout=1.0)
+                except queue.Empty:
+                    lost = [w for w in self.workers if w.exitcode is not None]
+                    if lost:
+                        raise RuntimeError(f"worker process {lost[0].name} (pid {lost[0].pid}) died with exit "
+                                           f"code {lost[0].exitcode}; its unfinished members are lost") from None
+                    continue
+                if kind == "error":
+                    raise RuntimeError(f"a worker process failed on task {n}:\n{item}")
+                if kind == "done":
+                    pending -= 1
+                else:
+                    yield n, item
+        finally:
+            if pending:  # stopped early (an error, or the caller): no stale items for a later call
+                self.__exit__(None, None, None)
 
 
-def _serve(work, cores, todo, done) -> None:
-    # The parent handles Ctrl-C and stops the workers; pin before JAX starts its threads.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    if cores is not None:
-        os.sched_setaffinity(0, cores)
+def _serve(todo, done) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops the workers
     cache: dict = {}
-    for n, task in iter(todo.get, None):
+    while True:
+        work, n, task = todo.get()
         try:
             for item in work(task, cache):
                 done.put((n, "item", item))

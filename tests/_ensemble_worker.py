@@ -35,14 +35,17 @@ def max_difference(results, ms):
 
 
 def pool_work(task, cache):
-    """A task of ``imap_processes`` (tests/test_ensemble.py): yields ``task`` items, counting
+    """A task of ``WorkerPool.imap`` (tests/test_ensemble.py): yields ``task`` items, counting
     its calls in ``cache``; task -1 raises, task -2 kills its worker (after a second, so that
-    the items of its earlier tasks have reached the parent)."""
+    the items of its earlier tasks have reached the parent), task -3 yields its cores."""
+    import os
+
     cache["calls"] = cache.get("calls", 0) + 1
+    if task == -3:
+        yield sorted(os.sched_getaffinity(0)), cache["calls"]
     if task == -1:
         raise ArithmeticError("task -1 fails")
     if task == -2:
-        import os
         import time
 
         time.sleep(1.0)

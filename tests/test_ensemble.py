@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import os
 import pathlib
 import socket
 import subprocess
@@ -14,7 +15,7 @@ import pytest
 
 import jaxcrush as jc
 from jaxcrush._ensemble import _groups, batch_key
-from jaxcrush._pool import imap_processes
+from jaxcrush._pool import WorkerPool
 
 WORKER = pathlib.Path(__file__).with_name("_ensemble_worker.py")
 sys.path.insert(0, str(WORKER.parent))
@@ -85,13 +86,23 @@ def test_worker_processes_equal_the_in_process_run():
 
 
 def test_worker_failures_stop_the_pool_with_a_clear_error():
-    assert sorted(imap_processes(pool_work, [2, 0, 3], 2)) == [(0, 0), (0, 1), (2, 0), (2, 1), (2, 2)]
-    with pytest.raises(RuntimeError, match="failed on task 1:(.|\n)*ArithmeticError: task -1 fails"):
-        list(imap_processes(pool_work, [1, -1], 1))
+    with WorkerPool(2) as pool:
+        assert sorted(pool.imap(pool_work, [2, 0, 3])) == [(0, 0), (0, 1), (2, 0), (2, 1), (2, 2)]
+    # A worker is pinned to its core from its start and keeps its cache between tasks and
+    # between imap calls; the parent keeps every core.
+    cores = sorted(os.sched_getaffinity(0))
+    with WorkerPool(1) as pool:
+        assert list(pool.imap(pool_work, [-3, -3])) == [(0, ([cores[0]], 1)), (1, ([cores[0]], 2))]
+        assert list(pool.imap(pool_work, [-3])) == [(0, ([cores[0]], 3))]
+        with pytest.raises(RuntimeError, match="failed on task 1:(.|\n)*ArithmeticError: task -1 fails"):
+            list(pool.imap(pool_work, [1, -1]))
+        assert pool.workers == []  # stopped
+    assert sorted(os.sched_getaffinity(0)) == cores
     got = []
     with pytest.raises(RuntimeError, match=r"jaxcrush-worker-0 \(pid \d+\) died with exit code 3"):
-        for item in imap_processes(pool_work, [2, -2, 5], 1):
-            got.append(item)
+        with WorkerPool(1) as pool:
+            for item in pool.imap(pool_work, [2, -2, 5]):
+                got.append(item)
     assert got == [(0, 0), (0, 1)]  # what came back before the loss is kept
 
 

@@ -46,7 +46,10 @@ def test_every_claim_gets_a_verdict_with_evidence(study):
 
 def test_reproduce_command_writes_report_and_figures(tmp_path, capsys):
     out = tmp_path / "rep"
-    assert main(["reproduce", "--cells", "20", "--replicates", "1", "--alphas", "0", "--out", str(out)]) == 0
+    # One process: the worker-process default of the command line is tested with sweep
+    # (tests/test_cli.py); here it would only compile every program twice.
+    assert main(["reproduce", "--cells", "20", "--replicates", "1", "--alphas", "0", "--processes", "1",
+                 "--out", str(out)]) == 0
     report = (out / "report.md").read_text()
     assert report.count("| **") == 13
     assert "claim 5" not in report and "not run" in report  # no size sweep asked: claim 5 not run
