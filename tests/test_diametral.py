@@ -98,8 +98,12 @@ def crack_statistics(tess, res):
 
 
 @pytest.mark.slow
-def test_diametral_failure_pattern_n1000():
-    tess = jc.tessellate_cylinder(1000, seed=0)
+def test_diametral_failure_pattern_n500():
+    # N = 500 (seed 1): 218 s on one core against 1069 s for the N = 1000 grain this test used
+    # before, which held one test worker for 18 of the suite's 29 minutes. Measured here: 99 %
+    # of the bonds broken at the peak within 0.1 d of x = 0, 21 % under the walls, two halves
+    # of 0.49 of the mass each at 2.5 delta_crit.
+    tess = jc.tessellate_cylinder(500, seed=1)
     res = jc.simulate(tess, jc.Scene.diametral("A"), max_displacement=2.5e-3, stop_after_peak=None,
                       progress=False)
     force = res.wall_normal_force[:, 0]
