@@ -123,6 +123,14 @@ def _layout(args) -> int:
     return cores if cores > 1 and jax.default_backend() == "cpu" else 1
 
 
+def _add_layout_arguments(parser) -> None:
+    """``--processes`` and ``--devices`` (read by ``_layout``)."""
+    parser.add_argument("--processes", type=int, default=None,
+                        help="worker processes, each pinned to a core (default on a CPU: one per available core)")
+    parser.add_argument("--devices", type=int, default=None,
+                        help="instead of worker processes, this many XLA host devices in one process")
+
+
 def _use_host_devices(n: int) -> None:
     """On a CPU, ``n`` XLA host devices in this process, the member axis sharded over them;
     no effect on GPUs."""
@@ -259,10 +267,7 @@ def main(argv=None) -> int:
     sw.add_argument("--out", default="sweep.h5", help="the HDF5 store")
     sw.add_argument("--resume", action="store_true", help="run only the members missing from --out")
     sw.add_argument("--quiet", action="store_true", help="no progress bar")
-    sw.add_argument("--processes", type=int, default=None,
-                    help="worker processes, each pinned to a core (default on a CPU: one per available core)")
-    sw.add_argument("--devices", type=int, default=None,
-                    help="instead of worker processes, this many XLA host devices in one process")
+    _add_layout_arguments(sw)
     sw.add_argument("--distributed", action="store_true",
                     help="one process per host through jax.distributed (SLURM detected); docs/cluster.md")
     sw.add_argument("--coordinator", default=None, help="HOST:PORT of process 0 (without SLURM)")
@@ -297,10 +302,7 @@ def main(argv=None) -> int:
                      help="lateral-contact half angles in degrees (default: 0 to 60 in steps of 10)")
     rep.add_argument("--sizes", type=int, nargs="+", default=None, help="N of the size sweep (alpha = 0, case A)")
     rep.add_argument("--out", default="reproduction", help="output directory")
-    rep.add_argument("--processes", type=int, default=None,
-                     help="worker processes, each pinned to a core (default on a CPU: one per available core)")
-    rep.add_argument("--devices", type=int, default=None,
-                     help="instead of worker processes, this many XLA host devices in one process")
+    _add_layout_arguments(rep)
     rep.add_argument("--batch-size", type=int, default=None,
                      help="members vmapped together (default: one per device; more on a GPU)")
     rep.add_argument("--study", default=None,
