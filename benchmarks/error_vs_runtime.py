@@ -48,7 +48,10 @@ VARIANTS = {
     "apgd K=50": ({"solver": jc.Solver(max_iter=50)}, {}),
     "apgd K=200": ({"solver": jc.Solver(max_iter=200)}, {}),
     "apgd K=100 relaxation 0.5": ({"solver": jc.Solver(max_iter=100, relaxation=0.5)}, {}),
+    "apgd K=500": ({"solver": jc.Solver(max_iter=500)}, {}),
+    "apgd K=1000": ({"solver": jc.Solver(max_iter=1000)}, {}),
     "apgd K=300 tol 1e-4": ({"solver": jc.Solver(max_iter=300, tol=1e-4)}, {}),
+    "apgd K=2000 tol 1e-5": ({"solver": jc.Solver(max_iter=2000, tol=1e-5)}, {}),
     "apgd K=100 cold start": ({"solver": jc.Solver(max_iter=100, warm_start=False)}, {}),
     "chebyshev K=50": ({"solver": jc.Solver(method="chebyshev", max_iter=50)}, {}),
     "chebyshev K=100": ({"solver": jc.Solver(method="chebyshev", max_iter=100)}, {}),
@@ -240,7 +243,8 @@ def main():
             f"high iteration cap; the check row doubles the cap. Pareto plot: `{png.name}`.", ""]
     for key, rows in results.items():
         text += [f"### {key}", "", table(rows), ""]
-    text.append(f"Fastest setting within 1 % on Fmax and 2 % on delta_crit everywhere: **{chosen}**.")
+    text.append(f"Fastest setting within 1 % on Fmax and 2 % on delta_crit everywhere: **{chosen}**." if chosen else
+                "No setting (the default included) is within 1 % on Fmax and 2 % on delta_crit in every scene.")
     write_results(pathlib.Path(args.results), "\n".join(text))
     print(f"chosen default: {chosen}")
 
