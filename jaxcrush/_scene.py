@@ -10,7 +10,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
-__all__ = ["Wall", "Solver", "Scene"]
+__all__ = ["Wall", "Solver", "Scene", "default_solver"]
 
 _CASES = ("A", "B")
 _METHODS = ("jacobi", "apgd", "chebyshev")
@@ -68,7 +68,8 @@ class Solver:
 
     Args:
         max_iter: iteration cap per time step (the loop is fixed-length and freezes once
-            converged, so that it vmaps and differentiates).
+            converged, so that it vmaps and differentiates). A ``Scene`` given no solver
+            takes ``default_solver(case)`` (100 in case A, 500 in case B).
         tol: stop when the relative impulse change ``|P_k+1 - P_k| / |P_k+1|`` falls below it;
             0 (default) runs ``max_iter`` iterations and compiles no stopping test (the
             change falls only ~1/k, a poor test: DESIGN.md section 3).
@@ -162,7 +163,11 @@ class Scene:
             times the face's bond normal stiffness k_n = k_n* S / l0; solved implicitly in the
             same solve (a compliance term on each row), so dt is not reduced; kappa -> infinity
             recovers the rigid model. Wall contacts stay rigid. Needs the gap law.
-        solver: contact-solver settings.
+        solver: contact-solver settings; default ``default_solver(case)``: APGD with 100
+            iterations in case A, 500 in case B, where the frictional network needs them
+            (issue 4's grid, benchmarks/RESULTS.md: with 100, Fmax is 5.6 % high at alpha = 0
+            and 54 % low at alpha = 60 deg; from 500 on, the runs agree within the scatter of
+            converged runs).
         gravity: a body acceleration (units of d / tau^2), or None (the paper's scenes: no
             gravity term is compiled).
         dtype: ``"float64"`` or ``"float32"`` (state stored as displacements from the
@@ -183,7 +188,7 @@ class Scene:
     contact_law: str = "gap"
     contact_correction: float = 0.2
     contact_stiffness: float | None = None
-    solver: Solver = Solver()
+    solver: Solver | None = None
     gravity: tuple[float, float, float] | None = None
     dtype: str = "float64"
 
@@ -193,8 +198,11 @@ class Scene:
         names = [w.name for w in walls]
         if len(set(names)) != len(names):
             raise ValueError(f"wall names must be unique, got {names}")
-        if self.case not in _CASES:
-            raise ValueError(f"case must be one of {_CASES}, got {self.case!r}")
+        _check_case(self.case)
+        if self.solver is None:
+            object.__setattr__(self, "solver", default_solver(self.case))
+        elif not isinstance(self.solver, Solver):
+            raise ValueError(f"solver must be a Solver (or None for the case's default), got {self.solver!r}")
         if self.bond_forces not in _BOND_FORCES:
             raise ValueError(f"bond_forces must be one of {_BOND_FORCES}, got {self.bond_forces!r}")
         if self.bond_damping not in _BOND_DAMPING:
@@ -291,11 +299,26 @@ class Scene:
                                         if w.gap_unit == "zeta0" else w for w in self.walls))
 
 
+def _check_case(case):
+    if case not in _CASES:
+        raise ValueError(f"case must be one of {_CASES}, got {case!r}")
+
+
+# Iterations per step of the default solver, per case (benchmarks/RESULTS.md, "Error against run time").
+_CASE_ITERATIONS = {"A": 100, "B": 500}
+
+
+def default_solver(case: str, **settings) -> Solver:
+    """The case's default contact solver (APGD, 100 iterations in case A, 500 in case B),
+    with ``settings`` (Solver fields) overriding it."""
+    _check_case(case)
+    return Solver(**{"max_iter": _CASE_ITERATIONS[case], **settings})
+
+
 def case_terms(case: str) -> dict:
     """The model terms of the paper's cases: A = tangential elasticity and frictionless cells;
     B = no tangential elasticity (nor shear breakage) and friction between cells."""
-    if case not in _CASES:
-        raise ValueError(f"case must be one of {_CASES}, got {case!r}")
+    _check_case(case)
     if case == "A":
         return dict(case="A", bond_tangential=True, cell_friction=False, wall_friction=True)
     return dict(case="B", bond_tangential=False, cell_friction=True, wall_friction=True)

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import jaxcrush as jc
+from jaxcrush._config import expand, parse_config
 from jaxcrush._model import build_model
 
 
@@ -34,10 +35,28 @@ def test_three_contact_walls_touch_the_prism_with_normals_at_the_axis(alpha):
     (lambda: jc.Solver(method="chebyshev", spectral_radius=1.0), r"spectral_radius must lie in \(0, 1\), got 1.0"),
     (lambda: jc.Solver(method="chebyshev", delay=-1), "delay must be an integer >= 0, got -1"),
     (lambda: jc.Solver(relaxation=2.5), r"relaxation must lie in \(0, 2\), got 2.5"),
+    (lambda: jc.Scene.diametral("B", solver={"max_iter": 50}), r"solver must be a Solver \(or None"),
 ])
 def test_impossible_scenes_are_refused(make, match):
     with pytest.raises(ValueError, match=match):
         make()
+
+
+def test_the_default_solver_follows_the_case():
+    # Case B's frictional network needs more iterations per step (issue 4's grid,
+    # benchmarks/RESULTS.md): every way of making a scene starts from the case's solver, and
+    # a configuration's solver_* keys change only the fields they name.
+    assert jc.default_solver("B").max_iter > jc.default_solver("A").max_iter
+    for case in ("A", "B"):
+        expected = jc.default_solver(case)
+        assert jc.Scene.diametral(case).solver == expected
+        assert jc.Scene.three_contacts(0.5, case).solver == expected
+        assert jc.Scene.four_contacts(case=case).solver == expected
+        assert jc.Scene(walls=(), case=case).solver == expected
+        spec, = expand(parse_config({"scene": {"case": case, "solver_tol": 1e-4}}))
+        assert spec.scene.solver == jc.Solver(max_iter=expected.max_iter, tol=1e-4)
+    own = jc.Solver(max_iter=30, method="jacobi")
+    assert jc.Scene.diametral("B", solver=own).solver == own
 
 
 def test_three_contacts_balance_forces_before_the_first_break():
