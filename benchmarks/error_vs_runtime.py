@@ -2,7 +2,7 @@
 
     python benchmarks/error_vs_runtime.py [--quick] [--sizes 500 2000] [--scenes alpha0 alpha60]
                                           [--cases A B] [--variants NAME ...] [--results FILE]
-                                          [--json FILE]
+                                          [--json FILE] [--no-check]
     python benchmarks/error_vs_runtime.py --tables-from FILE ... [--quick] [--results FILE]
 
 The grid's parts can run in separate processes (one per core, ``taskset -c K``, each with
@@ -109,18 +109,21 @@ def compare(res, ref) -> dict:
     )
 
 
-def measure(tess, alpha, case, variants, reference_iterations, log):
-    """The rows of one scene: reference, check, then each variant, logged as they finish."""
+def measure(tess, alpha, case, variants, reference_iterations, log, check=True):
+    """The rows of one scene: reference, check (unless ``check=False``), then each variant,
+    logged as they finish."""
     rows = []
     ref_scene = make_scene(alpha, case, solver=jc.Solver(max_iter=reference_iterations))
     ref = run(tess, ref_scene)
-    check = run(tess, make_scene(alpha, case, solver=jc.Solver(max_iter=2 * reference_iterations)))
     rows.append(dict(variant=f"reference: apgd K={reference_iterations}", wall_s=ref.wall_time,
                      steps=ref.steps, fmax=ref.fmax, delta_crit=ref.delta_crit,
                      fmax_error=0.0, delta_error=0.0, curve_error=0.0, broken_differ=0.0))
-    rows.append(dict(variant=f"check: apgd K={2 * reference_iterations}", wall_s=check.wall_time,
-                     steps=check.steps, fmax=check.fmax, delta_crit=check.delta_crit, **compare(check, ref)))
-    log(rows[-2]), log(rows[-1])
+    log(rows[-1])
+    if check:
+        res = run(tess, make_scene(alpha, case, solver=jc.Solver(max_iter=2 * reference_iterations)))
+        rows.append(dict(variant=f"check: apgd K={2 * reference_iterations}", wall_s=res.wall_time,
+                         steps=res.steps, fmax=res.fmax, delta_crit=res.delta_crit, **compare(res, ref)))
+        log(rows[-1])
     for name in variants:
         overrides, kwargs = VARIANTS[name]
         res = run(tess, make_scene(alpha, case, **overrides), **kwargs)
@@ -129,6 +132,11 @@ def measure(tess, alpha, case, variants, reference_iterations, log):
         rows.append(row)
         log(row)
     return rows
+
+
+def variant_rows(rows):
+    """The rows of a scene other than its reference and check."""
+    return [r for r in rows if not r["variant"].startswith(("reference:", "check:"))]
 
 
 def table(rows) -> str:
@@ -145,7 +153,7 @@ def table(rows) -> str:
 def choose(results) -> str | None:
     """The fastest variant (summed wall time) within 1 % on Fmax and 2 % on delta_crit in
     every scene."""
-    names = [r["variant"] for r in next(iter(results.values()))[2:]]
+    names = [r["variant"] for r in variant_rows(next(iter(results.values())))]
     ok = []
     for name in names:
         rows = [next(r for r in rows if r["variant"] == name) for rows in results.values()]
@@ -162,10 +170,10 @@ def pareto_plot(results, path):
 
     fig, ax = plt.subplots(figsize=(7, 5))
     for key, rows in results.items():
-        t = [r["wall_s"] for r in rows[2:]]
-        e = [max(abs(r["fmax_error"]), 1e-5) for r in rows[2:]]
+        t = [r["wall_s"] for r in variant_rows(rows)]
+        e = [max(abs(r["fmax_error"]), 1e-5) for r in variant_rows(rows)]
         ax.loglog(t, e, "o", label=key)
-        for r, ti, ei in zip(rows[2:], t, e):
+        for r, ti, ei in zip(variant_rows(rows), t, e):
             ax.annotate(r["variant"], (ti, ei), fontsize=6)
     ax.axhline(0.01, color="gray", lw=0.8, ls="--")
     ax.set_xlabel("wall time of the run [s]")
@@ -196,6 +204,8 @@ def main():
     ap.add_argument("--cases", nargs="+", default=["A", "B"], choices=["A", "B"])
     ap.add_argument("--variants", nargs="+", choices=list(VARIANTS))
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--no-check", action="store_true",
+                    help="skip the run at twice the reference's iterations (shown converged at smaller N)")
     ap.add_argument("--results", default=str(pathlib.Path(__file__).with_name("RESULTS.md")))
     ap.add_argument("--json", default=None, help="append one JSON line per run to this file")
     ap.add_argument("--tables-from", nargs="+", default=None,
@@ -230,7 +240,7 @@ def main():
                         with open(args.json, "a") as f:
                             f.write(json.dumps({"scene": key, "machine": machine.lstrip("# "), **row}) + "\n")
 
-                results[key] = measure(tess, SCENES[scene], case, variants, ref_k, log)
+                results[key] = measure(tess, SCENES[scene], case, variants, ref_k, log, check=not args.no_check)
     for rows in results.values():
         for r in rows:
             r.pop("machine", None)
