@@ -275,6 +275,14 @@ class Scene:
         return cls(walls=walls, **{**case_terms(case), **overrides})
 
     def replace(self, **changes) -> "Scene":
+        """A copy with ``changes``. A new ``case`` brings its model terms (``case_terms``) and,
+        where this scene has its case's default solver, the new case's default solver, except
+        for the fields that ``changes`` names."""
+        if changes.get("case", self.case) != self.case:
+            terms = case_terms(changes["case"])
+            if self.solver == default_solver(self.case):
+                terms["solver"] = None
+            changes = {**terms, **changes}
         return dataclasses.replace(self, **changes)
 
     @property

@@ -36,6 +36,7 @@ def test_three_contact_walls_touch_the_prism_with_normals_at_the_axis(alpha):
     (lambda: jc.Solver(method="chebyshev", delay=-1), "delay must be an integer >= 0, got -1"),
     (lambda: jc.Solver(relaxation=2.5), r"relaxation must lie in \(0, 2\), got 2.5"),
     (lambda: jc.Scene.diametral("B", solver={"max_iter": 50}), r"solver must be a Solver \(or None"),
+    (lambda: jc.Scene.diametral("A").replace(case="b"), r"case must be one of \('A', 'B'\), got 'b'"),
 ])
 def test_impossible_scenes_are_refused(make, match):
     with pytest.raises(ValueError, match=match):
@@ -57,6 +58,11 @@ def test_the_default_solver_follows_the_case():
         assert spec.scene.solver == jc.Solver(max_iter=expected.max_iter, tol=1e-4)
     own = jc.Solver(max_iter=30, method="jacobi")
     assert jc.Scene.diametral("B", solver=own).solver == own
+    # Switching the case of a scene switches its terms and its (default) solver with it.
+    b = jc.Scene.diametral("A").replace(case="B")
+    assert b == jc.Scene.diametral("B")
+    assert jc.Scene.diametral("A", solver=own).replace(case="B").solver == own
+    assert jc.Scene.diametral("A").replace(case="B", cell_friction=False).cell_friction is False
 
 
 def test_three_contacts_balance_forces_before_the_first_break():
