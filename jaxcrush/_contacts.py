@@ -18,7 +18,7 @@ from . import _vec as vec
 from ._pytree import pytree_dataclass
 from ._reduce import scatter_add
 
-__all__ = ["Contacts", "contact_geometry"]
+__all__ = ["Contacts", "contact_geometry", "unstacked"]
 
 
 @pytree_dataclass
@@ -42,6 +42,9 @@ class Contacts:
 
     Impulses come as a tuple ``(face [m, b, k], wall [m, w])``, with ``bond [c, b]`` third
     when there are dashpot rows.
+
+    The solver reads the rows as nested tuples of their components (``unstacked``): the
+    functions here index them as ``rows[m][i]``, which works on both forms.
     """
 
     face_frame: jnp.ndarray
@@ -118,9 +121,26 @@ def contact_geometry(model, params, scene, displacement, rotation, bond_frame, t
     )
 
 
+def unstacked(contacts: Contacts) -> Contacts:
+    """``contacts`` with its frame and arm rows as nested tuples of their ``[b(, k)]`` / ``[w]``
+    components. Once per solve: inside the iteration, the transpose of reading a component
+    of a stacked array pads it back to the full array, and the reverse pass then adds the
+    rows' cotangents as padded arrays, every iteration (~1/7 of a step's reverse pass at
+    N = 500, benchmarks/RESULTS.md)."""
+    def split(x, depth):
+        return tuple(split(a, depth - 1) for a in x) if depth else x
+
+    dashpots = contacts.dashpots
+    if dashpots is not None:
+        dashpots = dashpots.replace(frame=split(dashpots.frame, 2), ang=split(dashpots.ang, 3))
+    return contacts.replace(face_frame=split(contacts.face_frame, 2), face_ang=split(contacts.face_ang, 3),
+                            wall_frame=split(contacts.wall_frame, 2), wall_ang=split(contacts.wall_ang, 2),
+                            dashpots=dashpots)
+
+
 def _weighted(weights, rows):
-    """``[3, ...]`` ``sum_m weights[m] rows[m, i]``: impulse components onto frame rows."""
-    return jnp.stack([sum(weights[m] * rows[m, i] for m in range(weights.shape[0])) for i in range(3)])
+    """``[3, ...]`` ``sum_m weights[m] rows[m][i]``: impulse components onto frame rows."""
+    return jnp.stack([sum(weights[m] * rows[m][i] for m in range(len(weights))) for i in range(3)])
 
 
 def impulses_to_cells(model, contacts: Contacts, impulses):
@@ -156,24 +176,23 @@ def relative_velocities(model, contacts: Contacts, velocity6):
     vp, vq = velocity6[p].T, velocity6[q].T  # [6, b]
     dv = vq[:3] - vp[:3]
 
-    m_f = contacts.face_frame.shape[0]
     g = contacts.face_ang
     u_face = jnp.stack([
-        sum(contacts.face_frame[m, i] * dv[i] for i in range(3))[:, None]
-        + sum(g[1, m, i] * vq[3 + i][:, None] - g[0, m, i] * vp[3 + i][:, None] for i in range(3))
-        for m in range(m_f)
+        sum(contacts.face_frame[m][i] * dv[i] for i in range(3))[:, None]
+        + sum(g[1][m][i] * vq[3 + i][:, None] - g[0][m][i] * vp[3 + i][:, None] for i in range(3))
+        for m in range(len(contacts.face_frame))
     ])
     vc = velocity6[model.wall_cell].T
     u_wall = jnp.stack([
-        sum(contacts.wall_frame[m, i] * vc[i] + contacts.wall_ang[m, i] * vc[3 + i] for i in range(3))
-        for m in range(contacts.wall_frame.shape[0])
+        sum(contacts.wall_frame[m][i] * vc[i] + contacts.wall_ang[m][i] * vc[3 + i] for i in range(3))
+        for m in range(len(contacts.wall_frame))
     ])
     u_wall = u_wall.at[0].add(-contacts.wall_speed)
     if contacts.dashpots is None:
         return u_face, u_wall
     d = contacts.dashpots
     u_bond = jnp.stack([
-        sum(d.frame[c, i] * dv[i] + d.ang[1, c, i] * vq[3 + i] - d.ang[0, c, i] * vp[3 + i] for i in range(3))
-        for c in range(d.frame.shape[0])
+        sum(d.frame[c][i] * dv[i] + d.ang[1][c][i] * vq[3 + i] - d.ang[0][c][i] * vp[3 + i] for i in range(3))
+        for c in range(len(d.frame))
     ])
     return u_face, u_wall, u_bond

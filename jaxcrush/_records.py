@@ -65,18 +65,18 @@ def run_records(scene, model, params, state, n_records: int, record_every: int, 
     """``n_records`` records of ``record_every`` steps each; returns ``(state, records)`` with
     every record field of leading size ``n_records``.
 
-    ``remat=True`` (for reverse mode) checkpoints each record and each step: the backward pass
-    keeps the state at every record boundary and, while it recomputes one record, at every
-    step of it, and the solver's intermediates of one step at a time: memory ~ (n_records +
-    record_every) states + one step's solve, i.e. ~sqrt(steps) with record_every ~
-    sqrt(steps), for two extra forward passes.
+    ``remat=True`` (for reverse mode) checkpoints each record, each step and each solver
+    iteration: the backward pass keeps the state at every record boundary and, while it
+    recomputes one record, at every step of it, and the solver's impulses at every iteration
+    of one step at a time: memory ~ (n_records + record_every) states + one step's iterates,
+    i.e. ~sqrt(steps) with record_every ~ sqrt(steps), for three extra forward passes.
     """
     n_walls = len(scene.walls)
     dtype = state.velocity.dtype
 
     def one_step(carry, _):
         st, imp, iters, res, pen = carry
-        st, info = step(scene, model, params, st)
+        st, info = step(scene, model, params, st, remat)
         return (st, imp + info.wall_impulse, iters + info.iterations,
                 jnp.maximum(res, info.residual), jnp.maximum(pen, info.penetration)), None
 

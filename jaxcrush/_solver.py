@@ -38,7 +38,7 @@ import jax
 import jax.numpy as jnp
 
 from . import _vec as vec
-from ._contacts import impulses_to_cells, relative_velocities
+from ._contacts import impulses_to_cells, relative_velocities, unstacked
 
 __all__ = ["project_cone", "solve_contacts"]
 
@@ -83,7 +83,7 @@ def _dashpot_update(impulse, u, rows):
     return jnp.where(rows.mask, new, 0.0)
 
 
-def solve_contacts(model, contacts, params, scene, v_free, w_free, inv_inertia, start, dt):
+def solve_contacts(model, contacts, params, scene, v_free, w_free, inv_inertia, start, dt, remat=False):
     """Impulses and end-of-step velocities.
 
     Args:
@@ -92,6 +92,7 @@ def solve_contacts(model, contacts, params, scene, v_free, w_free, inv_inertia, 
         start: the starting impulses (the warm start), a tuple ``(face [m, b, k], wall [m, w])``
             with ``bond [c, b]`` third when ``contacts`` has dashpot rows (``_dashpots``:
             unconstrained rows, updated like the others and never projected).
+        remat: checkpoint each iteration (for reverse mode).
 
     Returns:
         ``(impulses, velocity, angular_velocity, iterations, residual)``, impulses a tuple
@@ -99,6 +100,7 @@ def solve_contacts(model, contacts, params, scene, v_free, w_free, inv_inertia, 
     """
     inv_mass = (1.0 / model.mass)[:, None]
     theta_dt = scene.theta * dt
+    contacts = unstacked(contacts)
     v6_free = jnp.concatenate([v_free, w_free], axis=1)
     if scene.contact_law == "gap":
         face_active, wall_active = contacts.face_mask, contacts.wall_mask
@@ -183,6 +185,12 @@ def solve_contacts(model, contacts, params, scene, v_free, w_free, inv_inertia, 
             return {"p": new, "prev": state["p"], "y": y, "t": t_next}
 
         state = {"p": start, "prev": start, "y": start, "t": jnp.ones((), v_free.dtype)}
+
+    if remat:
+        # The reverse pass recomputes each iteration from its start instead of storing its
+        # intermediates, which on XLA:CPU costs more than the recomputation (benchmarks/
+        # RESULTS.md). Not in forward mode: the checkpoint's barrier slows its tangents.
+        advance = jax.checkpoint(advance)
 
     def residual(state):
         change = sum(jnp.sum((n - p) ** 2) for n, p in zip(state["p"], state["prev"]))

@@ -53,8 +53,9 @@ def _drift(state_u, state_q, v, w, h):
     return state_u + h * v, rot.integrate(state_q, w, h)
 
 
-def step(scene, model, params, state: State):
-    """Advance ``state`` by one time step ``model.dt``; returns ``(state, StepInfo)``."""
+def step(scene, model, params, state: State, remat: bool = False):
+    """Advance ``state`` by one time step ``model.dt``; returns ``(state, StepInfo)``.
+    ``remat``: checkpoint the contact solver's iterations (for reverse mode)."""
     dt = model.dt
     theta = scene.theta
     n_walls = len(scene.walls)
@@ -87,7 +88,7 @@ def step(scene, model, params, state: State):
     if not scene.solver.warm_start:
         start = tuple(jnp.zeros_like(s) for s in start)
     impulses, v_new, w_new, iters, res = solve_contacts(
-        model, contacts, params, scene, v_free, w_free, inv_inertia, start, dt
+        model, contacts, params, scene, v_free, w_free, inv_inertia, start, dt, remat
     )
     pf, pw = impulses[:2]
 
