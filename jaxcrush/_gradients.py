@@ -29,6 +29,14 @@ Two things make the discrete model non-differentiable, and the smoothed model re
   with h = 1e-7 to 1e-5 relative through the peak and after it (``benchmarks/RESULTS.md``).
   ``fmax_and_grad`` warns for a scene with rigid contacts. The compliance lowers Fmax (at
   N = 200, case A: rigid 7.9e-4, kappa = 1000: 6.4e-4, 100: 5.6e-4, 10: 3.1e-4).
+
+Through each contact solve the derivative is, by default, that of its iterations as run
+(``Solver(derivative="unrolled")``: exact for the discrete model, converged or not). The
+option ``Solver(derivative="implicit")`` differentiates the contact problem's solution
+instead (the linearised problem at the last iterate, ``_solver``): the same values, cheaper
+derivatives (the iterations are neither recorded nor recomputed for the reverse pass), exact
+for converged solves and off by as much as the solves are from converged otherwise (a few
+percent with Jacobi 30 at N = 500; benchmarks/RESULTS.md).
 """
 
 from __future__ import annotations

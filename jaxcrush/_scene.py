@@ -14,6 +14,7 @@ __all__ = ["Wall", "Solver", "Scene", "default_solver"]
 
 _CASES = ("A", "B")
 _METHODS = ("jacobi", "apgd", "chebyshev")
+_DERIVATIVES = ("unrolled", "implicit")
 _DTYPES = ("float32", "float64")
 _GAP_UNITS = ("d", "zeta0")
 _POINTS = (1, 3, 4, 0)
@@ -90,6 +91,13 @@ class Solver:
             to 1 overshoots (the projection keeps the iterates feasible).
         delay: ``"chebyshev"`` only: plain Jacobi iterations before the acceleration starts
             (the active set settles first).
+        derivative: how derivatives (``fmax_and_grad``) pass through the solve:
+            ``"unrolled"`` (default) differentiates every iteration, exact for the iterations
+            as run; ``"implicit"`` solves the linearised contact problem at the last iterate
+            (the implicit-function derivative, exact when the solve has converged), with the
+            same method and iteration count, from the warm start's tangent: cheaper, and
+            off by as much as the solve is from converged (``_solver``; benchmarks/RESULTS.md).
+            The values are the same.
     """
 
     max_iter: int = 100
@@ -99,10 +107,13 @@ class Solver:
     method: str = "apgd"
     spectral_radius: float = 0.9999
     delay: int = 5
+    derivative: str = "unrolled"
 
     def __post_init__(self):
         if self.method not in _METHODS:
             raise ValueError(f"solver method must be one of {_METHODS}, got {self.method!r}")
+        if self.derivative not in _DERIVATIVES:
+            raise ValueError(f"solver derivative must be one of {_DERIVATIVES}, got {self.derivative!r}")
         if self.relaxation is None:
             object.__setattr__(self, "relaxation", 1.9 if self.method == "jacobi" else 1.0)
         if not (isinstance(self.max_iter, int) and self.max_iter >= 1):

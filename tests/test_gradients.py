@@ -127,6 +127,36 @@ def test_per_bond_map_peaks_where_the_crack_starts(grain200, sensitivity200):
     assert len(set(top) & set(first)) >= 4, (top, first)
 
 
+def test_implicit_solver_derivative(grain):
+    """``Solver(derivative="implicit")``: the linearised contact problem at each solve's last
+    iterate. Its forward and reverse modes are one linear map and its transpose; against
+    central differences of a converged solve (Jacobi 1000) it is exact (measured: within
+    1e-4 of the unrolled derivative); with Jacobi 30 it differs from the exact (unrolled)
+    derivative by as much as the solve is from converged (measured 5e-5 to 3e-3 here)."""
+    wrt = ("k_n", "sigma_t", "mu_walls")
+
+    def scene(iterations, derivative):
+        solver = jc.Solver(method="jacobi", max_iter=iterations, derivative=derivative)
+        return jc.Scene.diametral("A", **{**SMOOTH, "solver": solver})
+
+    fast = {d: jc.fmax_and_grad(grain, scene(30, d), PARAMS, wrt=wrt, n_records=40) for d in ("unrolled", "implicit")}
+    rev = jc.fmax_and_grad(grain, scene(30, "implicit"), PARAMS, wrt=wrt, mode="reverse", n_records=40,
+                           dt=fast["implicit"].dt)
+    assert fast["implicit"].fmax == pytest.approx(fast["unrolled"].fmax, rel=1e-12)
+    for k in wrt:
+        assert rev.grad[k] == pytest.approx(fast["implicit"].grad[k], rel=1e-9), k
+        assert fast["implicit"].grad[k] == pytest.approx(fast["unrolled"].grad[k], rel=1e-2), k
+    # A different derivative indeed (the option reaches the solver).
+    assert fast["implicit"].grad["mu_walls"] != pytest.approx(fast["unrolled"].grad["mu_walls"], rel=1e-4)
+    converged = scene(1000, "implicit")
+    objective = jc.FmaxObjective([jc.Member(grain, converged, PARAMS)], n_records=40)
+    s = jc.fmax_and_grad(grain, converged, PARAMS, wrt=wrt, n_records=40, dt=objective.dt)
+    for k in wrt:
+        fd = central_difference(objective, PARAMS, k)
+        assert abs(fd) * getattr(PARAMS, k) > 1e-2 * s.fmax, (k, fd)
+        assert s.grad[k] == pytest.approx(fd, rel=5e-4), k
+
+
 def test_scaling_identities():
     """Quasi-statically Fmax is homogeneous of degree 1 in the strengths and of degree 0 in
     the stiffnesses. A box pressed on its faces keeps the model homogeneous (a cylinder's
@@ -158,6 +188,8 @@ def test_bad_requests_are_refused(grain):
                                   n_records=2)
     with pytest.warns(UserWarning, match="rigid contacts"):
         jc.fmax_and_grad(grain, jc.Scene.diametral("A", bond_breakage="smooth"), n_records=2)
+    with pytest.raises(ValueError, match="solver derivative must be one of .*got 'adjoint'"):
+        jc.Solver(derivative="adjoint")
     with pytest.raises(ValueError, match="bond_breakage must be one of"):
         jc.Scene.diametral("A", bond_breakage="soft")
     with pytest.raises(ValueError, match="Params.break_width must be finite and > 0"):
