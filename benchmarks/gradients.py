@@ -1,6 +1,6 @@
 """Cost of the derivatives of Fmax against one forward run of the same objective.
 
-    python benchmarks/gradients.py [--cells 500 2000] [--repeat 2] [--json out.jsonl]
+    python benchmarks/gradients.py [--cells 500 2000] [--repeat 2] [--derivative implicit] [--json out.jsonl]
 
 The smoothed diametral scene of ``tests/test_gradients.py`` (case A, damage ramp, compliant
 contacts kappa = 100, projected Jacobi with 30 iterations), the records to the first force
@@ -15,6 +15,9 @@ reported) and run ``--repeat`` times (median):
 Memory: XLA's buffer assignment of each compiled program (``memory_analysis``: temporaries +
 arguments + outputs, the peak the program can reach), and, for reverse mode, the same at a
 quarter of the records and without checkpointing, to show how it grows.
+
+``--derivative implicit``: the same with ``Solver(derivative="implicit")`` (the contact
+solves' solutions differentiated instead of their iterations; not exact for Jacobi 30).
 """
 
 from __future__ import annotations
@@ -46,11 +49,12 @@ def measure(fn, args, repeat):
     return {"compile_s": compile_s, "run_s": statistics.median(runs), "bytes": program_bytes(compiled)}
 
 
-def run(n_cells, repeat):
+def run(n_cells, repeat, derivative="unrolled"):
     import jaxcrush as jc
     from jaxcrush._gradients import forward_program, reverse_program
 
-    smooth = dict(bond_breakage="smooth", contact_stiffness=100.0, solver=jc.Solver(method="jacobi", max_iter=30))
+    solver = jc.Solver(method="jacobi", max_iter=30, derivative=derivative)
+    smooth = dict(bond_breakage="smooth", contact_stiffness=100.0, solver=solver)
     member = jc.Member(jc.tessellate_cylinder(n_cells, seed=0), jc.Scene.diametral("A", **smooth))
     t0 = time.perf_counter()
     objective = jc.FmaxObjective([member])
@@ -58,7 +62,7 @@ def run(n_cells, repeat):
     fixed = dict(n_records=objective.n_records, dt=objective.dt)
     per_bond = ("sigma_n", "sigma_t")
     rev = jc.FmaxObjective([member], per_bond=per_bond, remat=True, **fixed)
-    row = {"n": n_cells, "n_records": objective.n_records, "record_every": objective.record_every,
+    row = {"n": n_cells, "derivative": derivative, "n_records": objective.n_records, "record_every": objective.record_every,
            "steps": objective.n_records * objective.record_every, "plain_run_s": plain_s}
     row["value"] = measure(objective, (objective.params,), repeat)
     row["forward3"] = measure(forward_program(objective, ("sigma_t", "k_n", "mu_walls")), (objective.params,), repeat)
@@ -73,13 +77,13 @@ def run(n_cells, repeat):
 
 
 def table(rows):
-    out = ["| N | records x steps | value s | forward3 s (x value) | reverse map s (x value) | compile s (value / fwd / rev) "
+    out = ["| N | solver derivative | records x steps | value s | forward3 s (x value) | reverse map s (x value) | compile s (value / fwd / rev) "
            "| memory MB: value / forward3 / reverse map | reverse MB at T/4 | reverse MB unchecked |",
-           "|---|---|---|---|---|---|---|---|---|"]
+           "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         v, f, b = r["value"], r["forward3"], r["reverse_map"]
         mb = 1 / 2**20
-        out.append(f"| {r['n']} | {r['n_records']} x {r['record_every']} | {v['run_s']:.1f} | {f['run_s']:.1f} "
+        out.append(f"| {r['n']} | {r.get('derivative', 'unrolled')} | {r['n_records']} x {r['record_every']} | {v['run_s']:.1f} | {f['run_s']:.1f} "
                    f"({f['run_s'] / v['run_s']:.2f}x) | {b['run_s']:.1f} ({b['run_s'] / v['run_s']:.2f}x) | "
                    f"{v['compile_s']:.0f} / {f['compile_s']:.0f} / {b['compile_s']:.0f} | {v['bytes'] * mb:.0f} / "
                    f"{f['bytes'] * mb:.0f} / {b['bytes'] * mb:.0f} | {r['reverse_quarter_bytes'] * mb:.0f} | "
@@ -91,12 +95,13 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cells", type=int, nargs="+", default=[500, 2000])
     ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--derivative", choices=("unrolled", "implicit"), default="unrolled")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     print(describe_machine(), flush=True)
     rows = []
     for n in args.cells:
-        row = run(n, args.repeat)
+        row = run(n, args.repeat, args.derivative)
         rows.append(row)
         print(json.dumps(row), flush=True)
         if args.json:
