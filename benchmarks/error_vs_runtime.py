@@ -41,9 +41,11 @@ from _machine import describe_machine
 
 SCENES = {"alpha0": 0.0, "alpha60": math.pi / 3}
 
-# name -> (Scene overrides, simulate keyword arguments)
+# name -> (Scene overrides, simulate keyword arguments). Every variant but "default" (the
+# library's defaults) changes the paper's explicit scheme with its default solver.
 VARIANTS = {
-    "default": ({}, {}),
+    "default": ({"bond_damping": None}, {}),
+    "explicit dashpots": ({}, {}),
     "apgd K=30": ({"solver": jc.Solver(max_iter=30)}, {}),
     "apgd K=50": ({"solver": jc.Solver(max_iter=50)}, {}),
     "apgd K=200": ({"solver": jc.Solver(max_iter=200)}, {}),
@@ -70,13 +72,14 @@ VARIANTS = {
     "compliant contacts kappa=1e4": ({"contact_stiffness": 1e4}, {}),
     "float32": ({"dtype": "float32"}, {}),
 }
-QUICK_VARIANTS = ("default", "apgd K=50", "apgd K=200", "chebyshev K=50", "chebyshev K=100", "jacobi K=100",
+QUICK_VARIANTS = ("default", "explicit dashpots", "apgd K=50", "apgd K=200", "chebyshev K=50", "chebyshev K=100", "jacobi K=100",
                   "apgd K=100 cold start", "3 points per face", "implicit dashpots K=100",
                   "implicit dashpots K=200", "implicit dashpots K=300", "compliant contacts kappa=100", "float32")
 BEGIN, END = "<!-- error_vs_runtime: begin -->", "<!-- error_vs_runtime: end -->"
 
 
 def make_scene(alpha: float, case: str, **overrides) -> jc.Scene:
+    overrides = {"bond_damping": "explicit", **overrides}
     if alpha == 0:
         return jc.Scene.diametral(case, **overrides)
     return jc.Scene.three_contacts(alpha, case, **overrides)

@@ -54,7 +54,7 @@ def run(n_cells, repeat, derivative="unrolled"):
     from jaxcrush._gradients import forward_program, reverse_program
 
     solver = jc.Solver(method="jacobi", max_iter=30, derivative=derivative)
-    smooth = dict(bond_breakage="smooth", contact_stiffness=100.0, solver=solver)
+    smooth = dict(bond_breakage="smooth", contact_stiffness=100.0, bond_damping="explicit", solver=solver)
     member = jc.Member(jc.tessellate_cylinder(n_cells, seed=0), jc.Scene.diametral("A", **smooth))
     t0 = time.perf_counter()
     objective = jc.FmaxObjective([member])

@@ -26,7 +26,8 @@ def cases():
     """name -> (scene, params, simulate keyword arguments, seed keyword arguments). The
     reference uses plain uniform seeds, slivers included (minimum l0 ~ 1e-3 d at N = 5000)."""
     a = jc.Params.for_case("A")
-    diametral = jc.Scene.diametral("A")
+    # The paper's explicit scheme throughout (case A's default is implicit dashpots, a row here).
+    diametral = jc.Scene.diametral("A", bond_damping="explicit")
     return {
         "reference (case A)": (diametral, a, {}, {}),
         "case B": (jc.Scene.diametral("B"), jc.Params.for_case("B"), {}, {}),
@@ -38,8 +39,8 @@ def cases():
         "V x 100": (diametral, a.replace(velocity=a.velocity * 100), {}, {}),
         "damping ratio 0": (diametral, a.replace(damping=0.0), {}, {}),
         "damping ratio 5": (diametral, a.replace(damping=5.0), {}, {}),
-        "alpha = pi/3": (jc.Scene.three_contacts(math.pi / 3), a, {}, {}),
-        "alpha = 80 deg": (jc.Scene.three_contacts(math.radians(80)), a, {}, {}),
+        "alpha = pi/3": (jc.Scene.three_contacts(math.pi / 3, bond_damping="explicit"), a, {}, {}),
+        "alpha = 80 deg": (jc.Scene.three_contacts(math.radians(80), bond_damping="explicit"), a, {}, {}),
         "float32": (diametral.replace(dtype="float32"), a, {}, {}),
         "implicit dashpots": (diametral.replace(bond_damping="implicit"), a, {}, {}),
         "dt 2x the limit (refused)": (diametral, a, {"dt_over_limit": 2.0}, {}),

@@ -14,7 +14,7 @@ from ._domain import Box, Polytope, Prism
 from ._ensemble import Member, simulate_ensemble
 from ._gradients import EnsembleSensitivity, FmaxObjective, Sensitivity, ensemble_fmax_and_grad, fmax_and_grad
 from ._params import Params
-from ._scene import Scene, Solver, Wall, default_solver
+from ._scene import Scene, Solver, Wall, default_bond_damping, default_solver
 from ._seeds import random_seeds
 from ._simulate import Result, simulate
 from ._state import State
@@ -47,6 +47,7 @@ __all__ = [
     "Study",
     "Tessellation",
     "Wall",
+    "default_bond_damping",
     "default_solver",
     "simulate",
     "simulate_ensemble",

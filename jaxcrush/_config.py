@@ -40,7 +40,7 @@ import itertools
 import math
 
 from ._params import Params
-from ._scene import Scene, default_solver
+from ._scene import Scene, default_bond_damping, default_solver
 
 __all__ = ["SCHEMA", "parse_config", "expand", "MemberSpec"]
 
@@ -177,7 +177,8 @@ def _build(point, cfg):
     try:
         extra = dict(get, dtype=cfg["scene"]["dtype"])
         if solver:
-            extra["solver"] = default_solver(case, **solver)
+            damping = get.get("bond_damping") or default_bond_damping(case, get.get("bond_forces", "points"))
+            extra["solver"] = default_solver(case, damping, **solver)
         if kind == "diametral":
             if alpha != 0 or gap != 0:
                 raise ValueError("the diametral scene takes no alpha_deg or gap (use three_contacts)")

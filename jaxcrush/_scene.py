@@ -10,7 +10,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
-__all__ = ["Wall", "Solver", "Scene", "default_solver"]
+__all__ = ["Wall", "Solver", "Scene", "default_bond_damping", "default_solver"]
 
 _CASES = ("A", "B")
 _METHODS = ("jacobi", "apgd", "chebyshev")
@@ -70,7 +70,8 @@ class Solver:
     Args:
         max_iter: iteration cap per time step (the loop is fixed-length and freezes once
             converged, so that it vmaps and differentiates). A ``Scene`` given no solver
-            takes ``default_solver(case)`` (100 in case A, 500 in case B).
+            takes ``default_solver(case, bond_damping)`` (200 in case A with its default
+            implicit dashpots, 100 with explicit ones, 500 in case B).
         tol: stop when the relative impulse change ``|P_k+1 - P_k| / |P_k+1|`` falls below it;
             0 (default) runs ``max_iter`` iterations and compiles no stopping test (the
             change falls only ~1/k, a poor test: DESIGN.md section 3).
@@ -145,12 +146,16 @@ class Scene:
             frame turns with the pair's mean rotation) and the dashpots act on the stretch
             rates: conservative and angular-momentum conserving, but the frame then resists
             the rotation of a cell about its seed. Compared in benchmarks/RESULTS.md.
-        bond_damping: ``"explicit"`` (default, the paper's scheme: the dashpots act with the
+        bond_damping: ``"explicit"`` (the paper's scheme: the dashpots act with the
             start-of-step velocities, and the per-bond critical damping then bounds dt about
             7x below the undamped limit) or ``"implicit"``: the dashpot impulses
             ``-dt eta U+`` use the end-of-step velocities and are solved with the contact
             impulses (unconstrained rows of the same solve), so only the springs limit dt.
-            Needs ``bond_forces="points"``.
+            Needs ``bond_forces="points"``. Default (None): ``default_bond_damping``,
+            implicit in case A (within 0.9 % of the converged explicit reference on Fmax and
+            1.7 % on delta_crit at N = 80, 500 and 2000, 1.6-3.1x faster than the explicit
+            scheme: benchmarks/RESULTS.md, "Error against run time"), explicit in case B
+            (where implicit dashpots are 8 % off on delta_crit) and with ``bond_forces="energy"``.
         bond_breakage: ``"brittle"`` (default, the paper's model: a bond breaks at once when
             a component reaches its strength) or ``"smooth"``: a damage variable D rises from
             0 to 1 over a load-to-strength ratio ``1 +- Params.break_width / 2`` (smoothstep,
@@ -174,11 +179,12 @@ class Scene:
             times the face's bond normal stiffness k_n = k_n* S / l0; solved implicitly in the
             same solve (a compliance term on each row), so dt is not reduced; kappa -> infinity
             recovers the rigid model. Wall contacts stay rigid. Needs the gap law.
-        solver: contact-solver settings; default ``default_solver(case)``: APGD with 100
-            iterations in case A, 500 in case B, where the frictional network needs them
-            (issue 4's grid, benchmarks/RESULTS.md: with 100, Fmax is 5.6 % high at alpha = 0
-            and 54 % low at alpha = 60 deg; from 500 on, the runs agree within the scatter of
-            converged runs).
+        solver: contact-solver settings; default ``default_solver(case, bond_damping)``: APGD
+            with 200 iterations in case A with implicit dashpots (the solve carries their rows
+            too), 100 with explicit ones, 500 in case B, where the frictional network needs
+            them (issue 4's grid, benchmarks/RESULTS.md: with 100, Fmax is 5.6 % high at
+            alpha = 0 and 54 % low at alpha = 60 deg; from 500 on, the runs agree within the
+            scatter of converged runs).
         gravity: a body acceleration (units of d / tau^2), or None (the paper's scenes: no
             gravity term is compiled).
         dtype: ``"float64"`` or ``"float32"`` (state stored as displacements from the
@@ -189,7 +195,7 @@ class Scene:
     case: str = "A"
     bond_tangential: bool = True
     bond_forces: str = "points"
-    bond_damping: str = "explicit"
+    bond_damping: str | None = None
     bond_breakage: str = "brittle"
     cell_friction: bool = False
     wall_friction: bool = True
@@ -210,14 +216,16 @@ class Scene:
         if len(set(names)) != len(names):
             raise ValueError(f"wall names must be unique, got {names}")
         _check_case(self.case)
-        if self.solver is None:
-            object.__setattr__(self, "solver", default_solver(self.case))
-        elif not isinstance(self.solver, Solver):
-            raise ValueError(f"solver must be a Solver (or None for the case's default), got {self.solver!r}")
         if self.bond_forces not in _BOND_FORCES:
             raise ValueError(f"bond_forces must be one of {_BOND_FORCES}, got {self.bond_forces!r}")
+        if self.bond_damping is None:
+            object.__setattr__(self, "bond_damping", default_bond_damping(self.case, self.bond_forces))
         if self.bond_damping not in _BOND_DAMPING:
             raise ValueError(f"bond_damping must be one of {_BOND_DAMPING}, got {self.bond_damping!r}")
+        if self.solver is None:
+            object.__setattr__(self, "solver", default_solver(self.case, self.bond_damping))
+        elif not isinstance(self.solver, Solver):
+            raise ValueError(f"solver must be a Solver (or None for the case's default), got {self.solver!r}")
         if self.bond_breakage not in _BREAKAGE:
             raise ValueError(f"bond_breakage must be one of {_BREAKAGE}, got {self.bond_breakage!r}")
         if self.bond_damping == "implicit" and self.bond_forces != "points":
@@ -286,15 +294,17 @@ class Scene:
         return cls(walls=walls, **{**case_terms(case), **overrides})
 
     def replace(self, **changes) -> "Scene":
-        """A copy with ``changes``. A new ``case`` brings its model terms (``case_terms``) and,
-        where this scene has its case's default solver, the new case's default solver, except
-        for the fields that ``changes`` names."""
+        """A copy with ``changes``. A new ``case`` brings its model terms (``case_terms``), and
+        a bond damping or solver equal to its default follows the fields it depends on (case,
+        bond forces, bond damping), except for the fields that ``changes`` names."""
         if changes.get("case", self.case) != self.case:
-            terms = case_terms(changes["case"])
-            if self.solver == default_solver(self.case):
-                terms["solver"] = None
-            changes = {**terms, **changes}
-        return dataclasses.replace(self, **changes)
+            changes = {**case_terms(changes["case"]), **changes}
+        defaults = {}
+        if self.bond_damping == default_bond_damping(self.case, self.bond_forces):
+            defaults["bond_damping"] = None
+        if self.solver == default_solver(self.case, self.bond_damping):
+            defaults["solver"] = None
+        return dataclasses.replace(self, **{**defaults, **changes})
 
     @property
     def wall_names(self) -> tuple[str, ...]:
@@ -323,15 +333,29 @@ def _check_case(case):
         raise ValueError(f"case must be one of {_CASES}, got {case!r}")
 
 
-# Iterations per step of the default solver, per case (benchmarks/RESULTS.md, "Error against run time").
-_CASE_ITERATIONS = {"A": 100, "B": 500}
+# The default bond damping per case, and the iterations per step of the default solver per case
+# and damping (benchmarks/RESULTS.md, "Error against run time"; case B with implicit dashpots
+# is not measured at 500).
+_CASE_DAMPING = {"A": "implicit", "B": "explicit"}
+_ITERATIONS = {("A", "implicit"): 200, ("A", "explicit"): 100, ("B", "implicit"): 500, ("B", "explicit"): 500}
 
 
-def default_solver(case: str, **settings) -> Solver:
-    """The case's default contact solver (APGD, 100 iterations in case A, 500 in case B),
-    with ``settings`` (Solver fields) overriding it."""
+def default_bond_damping(case: str, bond_forces: str = "points") -> str:
+    """The case's default bond damping: implicit dashpots in case A, explicit ones (the
+    paper's scheme) in case B and whenever ``bond_forces="energy"`` (which needs them)."""
     _check_case(case)
-    return Solver(**{"max_iter": _CASE_ITERATIONS[case], **settings})
+    return _CASE_DAMPING[case] if bond_forces == "points" else "explicit"
+
+
+def default_solver(case: str, bond_damping: str | None = None, **settings) -> Solver:
+    """The default contact solver of a case and bond damping (None: the case's default):
+    APGD, 200 iterations in case A with implicit dashpots, 100 with explicit ones, 500 in
+    case B; ``settings`` (Solver fields) override it."""
+    _check_case(case)
+    damping = default_bond_damping(case) if bond_damping is None else bond_damping
+    if damping not in _BOND_DAMPING:
+        raise ValueError(f"bond_damping must be one of {_BOND_DAMPING}, got {damping!r}")
+    return Solver(**{"max_iter": _ITERATIONS[(case, damping)], **settings})
 
 
 def case_terms(case: str) -> dict:

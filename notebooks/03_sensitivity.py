@@ -21,7 +21,8 @@ import jaxcrush as jc
 SMALL = os.environ.get("JAXCRUSH_SMALL") == "1"
 N, SEEDS = (24, [0]) if SMALL else (300, [0, 1, 2])
 ALPHAS_DEG = [0, 30] if SMALL else [0, 15, 30, 45, 60]
-SMOOTH = dict(bond_breakage="smooth", contact_stiffness=100.0, solver=jc.Solver(method="jacobi", max_iter=30))
+SMOOTH = dict(bond_breakage="smooth", contact_stiffness=100.0, bond_damping="explicit",
+              solver=jc.Solver(method="jacobi", max_iter=30))
 
 # %% [markdown]
 # ## dFmax/dsigma_r and dFmax/dk* against alpha (forward mode, one ensemble call)

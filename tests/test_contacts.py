@@ -33,10 +33,12 @@ def test_block_on_an_inclined_plane(angle_deg, slips):
     scene = jc.Scene(walls=(floor,), wall_window=0.01, solver=SOLVER,
                      gravity=(g * np.sin(th), -g * np.cos(th), 0.0))
     params = jc.Params(mu_walls=mu, sigma_n=1e3, sigma_t=1e3)
-    model, params, _ = prepare(tess, scene, params)
+    # A fixed dt well below the stability limit of these two cells (1.2 with explicit
+    # dashpots, 2.8 with implicit ones), so that one time unit takes 20 steps either way.
+    model, params, _ = prepare(tess, scene, params, dt=0.05)
     assert model.wall_cell.shape[0] == 8  # 4 bottom corners of each cell
     state = initial_state(model, scene)
-    n = int(round(1.0 / float(model.dt)))
+    n = 20
     state, info = run_steps(scene, model, params, state, n)
     t = n * float(model.dt)
     v = np.asarray(state.velocity)
@@ -98,7 +100,9 @@ def _impact_velocities(case, solver):
     ill-conditioned. (The velocities are compared, not the impulses: with several points per
     face the rigid network is redundant and its impulses are not unique.)"""
     tess = jc.tessellate_cylinder(120, seed=3)
-    scene = jc.Scene.diametral(case).replace(solver=solver)
+    # The contact network alone: explicit dashpots (case A's default, implicit ones, adds
+    # their unconstrained rows to the solve).
+    scene = jc.Scene.diametral(case, bond_damping="explicit", solver=solver)
     model, params, _ = prepare(tess, scene)
     state = initial_state(model, scene)
     state = state.replace(velocity=state.velocity.at[:, 1].set(-1e-4))

@@ -10,8 +10,11 @@ from jaxcrush._gradients import smooth_max
 
 # The smoothed model: damage ramp, compliant cell contacts, projected Jacobi (continuous in
 # the parameters; APGD's restarts are switches). Compliant contacts converge fast: 30
-# iterations give Fmax within 3 % of 300 at N = 200.
-SMOOTH = dict(bond_breakage="smooth", contact_stiffness=100.0, solver=jc.Solver(method="jacobi", max_iter=30))
+# iterations give Fmax within 3 % of 300 at N = 200. Explicit dashpots (the paper's scheme):
+# case A's default implicit ones take a 6.6x larger dt, at which these compliant contacts
+# give an Fmax 14 % lower (N = 200, README "Derivatives of Fmax").
+SMOOTH = dict(bond_breakage="smooth", contact_stiffness=100.0, bond_damping="explicit",
+              solver=jc.Solver(method="jacobi", max_iter=30))
 PARAMS = jc.Params()
 WRT = ("k_n", "k_t", "sigma_n", "sigma_t", "damping", "mu_walls")
 

@@ -19,9 +19,12 @@ def test_dt_above_the_limit_is_refused_with_the_limit_named(tess):
 
 
 def test_divergence_stops_the_run_and_keeps_the_records(tess):
-    # Unbreakable bonds at 3x the stability limit: the explicit bond update blows up.
-    limit = jc.simulate(tess, jc.Scene.diametral("A"), max_displacement=1e-4, progress=False).dt_limit
-    res = jc.simulate(tess, jc.Scene.diametral("A"), jc.Params(sigma_n=1e6, sigma_t=1e6), dt=3 * limit,
+    # Unbreakable bonds at 3x the stability limit: the explicit bond update blows up (with
+    # case A's default implicit dashpots, critically damped at the end-of-step velocities,
+    # 3x the springs' limit still runs).
+    scene = jc.Scene.diametral("A", bond_damping="explicit")
+    limit = jc.simulate(tess, scene, max_displacement=1e-4, progress=False).dt_limit
+    res = jc.simulate(tess, scene, jc.Params(sigma_n=1e6, sigma_t=1e6), dt=3 * limit,
                       force_dt=True, max_displacement=1e-2, stop_after_peak=None, records_per_chunk=4,
                       progress=False)
     assert res.status.startswith("diverged: ") and " not finite at step " in res.status

@@ -37,32 +37,43 @@ def test_three_contact_walls_touch_the_prism_with_normals_at_the_axis(alpha):
     (lambda: jc.Solver(relaxation=2.5), r"relaxation must lie in \(0, 2\), got 2.5"),
     (lambda: jc.Scene.diametral("B", solver={"max_iter": 50}), r"solver must be a Solver \(or None"),
     (lambda: jc.Scene.diametral("A").replace(case="b"), r"case must be one of \('A', 'B'\), got 'b'"),
+    (lambda: jc.default_solver("A", "semi"), r"bond_damping must be one of \('explicit', 'implicit'\), got 'semi'"),
 ])
 def test_impossible_scenes_are_refused(make, match):
     with pytest.raises(ValueError, match=match):
         make()
 
 
-def test_the_default_solver_follows_the_case():
-    # Case B's frictional network needs more iterations per step (issue 4's grid,
-    # benchmarks/RESULTS.md): every way of making a scene starts from the case's solver, and
-    # a configuration's solver_* keys change only the fields they name.
-    assert jc.default_solver("B").max_iter > jc.default_solver("A").max_iter
+def test_the_default_numerics_follow_the_case():
+    # Issue 4's grid (benchmarks/RESULTS.md): case A defaults to implicit dashpots (the
+    # fastest setting within 1 % / 2 % of the reference there), whose solve needs more
+    # iterations than the explicit scheme's; case B's frictional network needs more again.
+    # Every way of making a scene starts from these, and a configuration's solver_* keys
+    # change only the fields they name.
+    assert jc.default_bond_damping("A") == "implicit"
+    assert jc.default_bond_damping("B") == jc.default_bond_damping("A", "energy") == "explicit"
+    assert jc.default_solver("A", "explicit").max_iter < jc.default_solver("A").max_iter < jc.default_solver("B").max_iter
     for case in ("A", "B"):
-        expected = jc.default_solver(case)
-        assert jc.Scene.diametral(case).solver == expected
-        assert jc.Scene.three_contacts(0.5, case).solver == expected
-        assert jc.Scene.four_contacts(case=case).solver == expected
-        assert jc.Scene(walls=(), case=case).solver == expected
+        damping, expected = jc.default_bond_damping(case), jc.default_solver(case)
+        for scene in (jc.Scene.diametral(case), jc.Scene.three_contacts(0.5, case), jc.Scene.four_contacts(case=case),
+                      jc.Scene(walls=(), case=case)):
+            assert (scene.bond_damping, scene.solver) == (damping, expected)
         spec, = expand(parse_config({"scene": {"case": case, "solver_tol": 1e-4}}))
         assert spec.scene.solver == jc.Solver(max_iter=expected.max_iter, tol=1e-4)
+        spec, = expand(parse_config({"scene": {"case": case, "bond_damping": "explicit", "solver_tol": 1e-4}}))
+        assert spec.scene.solver == jc.Solver(max_iter=jc.default_solver(case, "explicit").max_iter, tol=1e-4)
+    paper = jc.Scene.diametral("A", bond_damping="explicit")
+    assert paper.solver == jc.default_solver("A", "explicit")
+    assert jc.Scene.diametral("A", bond_forces="energy").bond_damping == "explicit"
     own = jc.Solver(max_iter=30, method="jacobi")
     assert jc.Scene.diametral("B", solver=own).solver == own
-    # Switching the case of a scene switches its terms and its (default) solver with it.
-    b = jc.Scene.diametral("A").replace(case="B")
-    assert b == jc.Scene.diametral("B")
+    # Defaults follow what they depend on through replace; chosen values stay.
+    assert jc.Scene.diametral("A").replace(case="B") == jc.Scene.diametral("B")
+    assert jc.Scene.diametral("B").replace(case="A") == jc.Scene.diametral("A")
+    assert jc.Scene.diametral("A").replace(bond_damping="explicit") == paper
     assert jc.Scene.diametral("A", solver=own).replace(case="B").solver == own
     assert jc.Scene.diametral("A").replace(case="B", cell_friction=False).cell_friction is False
+    assert paper.replace(theta=0.9).solver == paper.solver
 
 
 def test_three_contacts_balance_forces_before_the_first_break():
