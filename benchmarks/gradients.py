@@ -64,9 +64,13 @@ def run(n_cells, repeat, derivative="unrolled"):
     rev = jc.FmaxObjective([member], per_bond=per_bond, remat=True, **fixed)
     row = {"n": n_cells, "derivative": derivative, "n_records": objective.n_records, "record_every": objective.record_every,
            "steps": objective.n_records * objective.record_every, "plain_run_s": plain_s}
-    row["value"] = measure(objective, (objective.params,), repeat)
-    row["forward3"] = measure(forward_program(objective, ("sigma_t", "k_n", "mu_walls")), (objective.params,), repeat)
-    row["reverse_map"] = measure(reverse_program(rev), (rev.params,), repeat)
+    programs = {"value": (objective, objective.params),
+                "forward3": (forward_program(objective, ("sigma_t", "k_n", "mu_walls")), objective.params),
+                "reverse_map": (reverse_program(rev), rev.params)}
+    for name, (fn, params) in programs.items():
+        row[name] = measure(fn, (params,), repeat)
+        # Progress: a large N runs for hours; each measurement is kept as it comes.
+        print(f"N = {n_cells} {derivative} {name}: {row[name]}", flush=True)
     # Memory only (compiled, not run): a quarter of the records, and no checkpointing.
     quarter = jc.FmaxObjective([member], per_bond=per_bond, remat=True, n_records=max(1, objective.n_records // 4),
                                dt=objective.dt)
