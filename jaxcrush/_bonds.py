@@ -29,21 +29,23 @@ __all__ = ["bond_geometry", "bond_stretch", "bond_update", "dashpot_eta", "elast
 
 def bond_geometry(model, displacement, rotation):
     """Frames and arms of every bond in the configuration (displacement ``[n, 3]``, rotation
-    ``[n, 4]``).
+    ``[n, 4]``), as component tuples (``_vec``) of ``[b]`` arrays.
 
     Returns:
-        ``frame [b, 3, 3]`` (rows n, t, s), ``frame_change [b, 3, 3]`` (= frame - frame0),
-        ``arm_change [b, 2, 3]`` ((R - I) arm0 for p and q) and ``delta [b, 3]``
-        (= d - l0 n0: the change of the seed-seed vector).
+        ``frame`` (rows n, t, s), ``frame_change`` (= frame - frame0, rows), ``arm_change``
+        (``(R - I) arm0`` for p and q: a pair of vectors) and ``delta`` (= d - l0 n0: the
+        change of the seed-seed vector).
     """
     p, q = model.bond_cells[:, 0], model.bond_cells[:, 1]
-    qp, qq = rotation[p], rotation[q]
-    mid = rot.mean_rotation(qp, qq)
-    frame_change = rot.rotate_minus_identity(mid[:, None, :], model.bond_frame)
-    frame = model.bond_frame + frame_change
-    arm_change = jnp.stack([rot.rotate_minus_identity(qp, model.bond_arm[:, 0]),
-                            rot.rotate_minus_identity(qq, model.bond_arm[:, 1])], axis=1)
-    delta = displacement[q] - displacement[p] + arm_change[:, 1] - arm_change[:, 0]
+    rp, rq = vec.at(rotation, p), vec.at(rotation, q)
+    mid = rot.mean_rotation(rp, rq)
+    frame0 = model.bond_frame
+    frame_change = tuple(rot.rotate_minus_identity(mid, frame0[:, m]) for m in range(3))
+    frame = tuple(vec.add(frame0[:, m], frame_change[m]) for m in range(3))
+    arm_change = (rot.rotate_minus_identity(rp, model.bond_arm[:, 0]),
+                  rot.rotate_minus_identity(rq, model.bond_arm[:, 1]))
+    shift = vec.sub(vec.at(displacement, q), vec.at(displacement, p))
+    delta = vec.add(shift, vec.sub(arm_change[1], arm_change[0]))
     return frame, frame_change, arm_change, delta
 
 
@@ -53,9 +55,9 @@ def bond_stretch(model, frame, frame_change, delta, n_comp: int):
     Written as ``l0 n0 . (frame - frame0) + delta . frame`` so that nothing of size l0
     cancels (float32 keeps the precision of the small stretches).
     """
-    n0 = model.bond_frame[:, None, 0]
-    fc, fr = frame_change[:, :n_comp], frame[:, :n_comp]
-    return model.bond_length[:, None] * vec.dot(n0, fc) + vec.dot(delta[:, None], fr)
+    n0 = model.bond_frame[:, 0]
+    return jnp.stack([model.bond_length * vec.dot(n0, frame_change[m]) + vec.dot(delta, frame[m])
+                      for m in range(n_comp)], axis=1)
 
 
 def _stiffness(model, params, n_comp):
@@ -142,11 +144,13 @@ def bond_update(model, params, scene, state, geometry, displacement, rotation, v
         rate = linear(velocity, angular_velocity)
     else:
         stretch = bond_stretch(model, frame, frame_change, delta, n_comp)
-        arm = model.bond_arm + arm_change
+        arm = tuple(vec.add(model.bond_arm[:, s], arm_change[s]) for s in (0, 1))
         if scene.bond_damping == "explicit":
-            rel_v = (velocity[q] + vec.cross(angular_velocity[q], arm[:, 1])
-                     - velocity[p] - vec.cross(angular_velocity[p], arm[:, 0]))
-            rate = vec.dot(rel_v[:, None], frame[:, :n_comp])
+            def point_velocity(cells, s):
+                return vec.add(vec.at(velocity, cells), vec.cross(vec.at(angular_velocity, cells), arm[s]))
+
+            rel_v = vec.sub(point_velocity(q, 1), point_velocity(p, 0))
+            rate = jnp.stack([vec.dot(rel_v, frame[m]) for m in range(n_comp)], axis=1)
     k_star, k = _stiffness(model, params, n_comp)
     # Stress-based test k* Delta / l0 >= sigma: no division, so k_t* = 0 never breaks.
     load = k_star * jnp.concatenate([stretch[:, :1], jnp.abs(stretch[:, 1:])], axis=1)
@@ -179,10 +183,11 @@ def bond_update(model, params, scene, state, geometry, displacement, rotation, v
         grad_u, grad_spin = jax.linear_transpose(linear, displacement, spin0)(tension)
         force, torque = -grad_u, -grad_spin
     else:
-        f = -vec.combine(tension, frame[:, :n_comp])
+        f = vec.scale(-1.0, vec.combine(tension, frame[:n_comp]))
+        # Rows [2b, 6] of (force, torque) components, on q then (opposite) on p.
         both = scatter_add(jnp.concatenate([
-            jnp.concatenate([f, vec.cross(arm[:, 1], f)], axis=1),
-            -jnp.concatenate([f, vec.cross(arm[:, 0], f)], axis=1),
+            jnp.stack(f + vec.cross(arm[1], f), axis=1),
+            -jnp.stack(f + vec.cross(arm[0], f), axis=1),
         ]), jnp.concatenate([q, p]), n)
         force, torque = both[:, :3], both[:, 3:]
     if smooth:

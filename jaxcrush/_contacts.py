@@ -18,7 +18,7 @@ from . import _vec as vec
 from ._pytree import pytree_dataclass
 from ._reduce import scatter_add
 
-__all__ = ["Contacts", "contact_geometry", "unstacked"]
+__all__ = ["Contacts", "contact_geometry"]
 
 
 @pytree_dataclass
@@ -27,33 +27,31 @@ class Contacts:
     Jacobian form: a point's relative velocity along its frame row m is
     ``e_m . (v_q - v_p) + g_q,m . w_q - g_p,m . w_p`` with ``g = arm x e_m``.
 
-    Component-major layout (the small axes lead, the points trail): the solver's loop reads
-    every component as a contiguous array, which XLA:CPU vectorises (the frictional
-    iteration is ~3x faster than with trailing [..., 3] axes).
+    The rows are component tuples (``_vec``: the solver's loop reads every component as a
+    contiguous array, which XLA:CPU vectorises, and the reverse pass adds their cotangents
+    without padding them back into stacked arrays), indexed ``rows[m][i]`` (row m, component
+    i):
 
-    Face points ``[b, k]``: ``face_frame [m, 3, b]`` (rows n (, t, s) of the bond frame),
-    ``face_ang [2, m, 3, b, k]`` (arm x e for p and q), ``face_gap``, ``face_rho``,
-    ``face_mask``.
-    Wall points ``[w]``: ``wall_frame [m, 3, w]``, ``wall_ang [m, 3, w]``, ``wall_gap``,
-    ``wall_speed`` (of the wall along its normal), ``wall_rho``, ``wall_mask``.
+    Face points ``[b, k]``: ``face_frame`` (m rows n (, t, s) of the bond frame, components
+    ``[b]``), ``face_ang`` (a pair, p then q, of m rows arm x e, components ``[b, k]``),
+    ``face_gap``, ``face_rho``, ``face_mask``.
+    Wall points ``[w]``: ``wall_frame`` and ``wall_ang`` (m rows, components ``[w]``),
+    ``wall_gap``, ``wall_speed`` (of the wall along its normal), ``wall_rho``, ``wall_mask``.
     ``dashpots``: the implicit bond dashpots' rows of the same solve (``_dashpots``), or None.
     ``face_compliance [b, k]``: with compliant contacts (``Scene.contact_stiffness``), each
     face point's ``beta / (theta dt^2 K)``, K its stiffness (``_solver``); None for rigid ones.
 
     Impulses come as a tuple ``(face [m, b, k], wall [m, w])``, with ``bond [c, b]`` third
     when there are dashpot rows.
-
-    The solver reads the rows as nested tuples of their components (``unstacked``): the
-    functions here index them as ``rows[m][i]``, which works on both forms.
     """
 
-    face_frame: jnp.ndarray
-    face_ang: jnp.ndarray
+    face_frame: tuple
+    face_ang: tuple
     face_gap: jnp.ndarray
     face_rho: jnp.ndarray
     face_mask: jnp.ndarray
-    wall_frame: jnp.ndarray
-    wall_ang: jnp.ndarray
+    wall_frame: tuple
+    wall_ang: tuple
     wall_gap: jnp.ndarray
     wall_speed: jnp.ndarray
     wall_rho: jnp.ndarray
@@ -67,35 +65,46 @@ def contact_geometry(model, params, scene, displacement, rotation, bond_frame, t
 
     Args:
         displacement ``[n, 3]``, rotation ``[n, 4]``: the configuration.
-        bond_frame: ``[b, 3, 3]`` the bond frames there (shared by the face points).
+        bond_frame: the bond frames there (rows n, t, s, components ``[b]``; shared by the
+            face points).
         time: the time of the configuration (positions the moving walls).
-        inv_inertia: ``[n, 3, 3]`` world-frame inverse inertia there.
+        inv_inertia: world-frame inverse inertia there (rows, components ``[n]``, or ``[n, 3, 3]``).
     """
     m_f = 3 if scene.cell_friction else 1
     m_w = 3 if scene.wall_friction else 1
     p, q = model.bond_cells[:, 0], model.bond_cells[:, 1]
-    arm0 = model.face_arm
-    change = jnp.stack([rot.rotate_minus_identity(rotation[p][:, None, :], arm0[:, :, 0]),
-                        rot.rotate_minus_identity(rotation[q][:, None, :], arm0[:, :, 1])], axis=2)
-    arm = arm0 + change
-    sep = (displacement[q] - displacement[p])[:, None, :] + change[:, :, 1] - change[:, :, 0]
-    frame = bond_frame[:, :m_f]
-    face_gap = vec.dot(sep, bond_frame[:, None, 0])
-    ang = vec.cross(arm[:, :, :, None, :], frame[:, None, None, :, :])  # [b, k, 2, m, 3]
     inv_mass = 1.0 / model.mass
-    inv_i = jnp.stack([inv_inertia[p], inv_inertia[q]], axis=1)[:, None]  # [b, 1, 2, 3, 3]
-    ang_n = ang[:, :, :, 0]
-    face_w = (inv_mass[p] + inv_mass[q])[:, None] + vec.sum_axis(vec.dot(ang_n, vec.matvec(inv_i, ang_n)), axis=2)
+    points = vec.sum_axis(model.face_mask.astype(inv_mass.dtype), axis=1)[:, None]
+
+    inv_i = vec.rows(inv_inertia)
+
+    def on_faces(v):
+        return vec.each(lambda c: c[:, None], v)
+
+    rp, rq = on_faces(vec.at(rotation, p)), on_faces(vec.at(rotation, q))
+    dp, dq = on_faces(vec.at(displacement, p)), on_faces(vec.at(displacement, q))
+    ip, iq = (tuple(on_faces(vec.at(row, cells)) for row in inv_i) for cells in (p, q))
+    arm0 = model.face_arm
+    change = (rot.rotate_minus_identity(rp, arm0[:, :, 0]), rot.rotate_minus_identity(rq, arm0[:, :, 1]))
+    arm = (vec.add(arm0[:, :, 0], change[0]), vec.add(arm0[:, :, 1], change[1]))
+    sep = vec.add(vec.sub(dq, dp), vec.sub(change[1], change[0]))
+    frame = tuple(on_faces(bond_frame[m]) for m in range(m_f))
+    face_gap = vec.dot(sep, frame[0])
+    ang = tuple(tuple(vec.cross(arm[s], e) for e in frame) for s in (0, 1))
+    face_w = (inv_mass[p] + inv_mass[q])[:, None] + sum(
+        vec.dot(ang[s][0], vec.matvec(inv_s, ang[s][0])) for s, inv_s in ((0, ip), (1, iq)))
 
     c = model.wall_cell
-    w_arm = model.wall_arm + rot.rotate_minus_identity(rotation[c], model.wall_arm)
+    rc, dc, ic = vec.at(rotation, c), vec.at(displacement, c), tuple(vec.at(row, c) for row in inv_i)
+    w_change = rot.rotate_minus_identity(rc, model.wall_arm)
+    w_arm = vec.add(model.wall_arm, w_change)
     w_normal = model.wall_normal[model.wall_index]
     speed = params.velocity * model.wall_moving[model.wall_index]
-    wall_gap = model.wall_gap0 + vec.dot(displacement[c] + w_arm - model.wall_arm, w_normal) - speed * time
-    wall_frame = jnp.concatenate([w_normal[:, None], model.wall_tangents[model.wall_index]], axis=1)[:, :m_w]
-    wall_ang = vec.cross(w_arm[:, None, :], wall_frame)
-    wall_w = inv_mass[c] + vec.dot(wall_ang[:, 0], vec.matvec(inv_inertia[c], wall_ang[:, 0]))
-    points = vec.sum_axis(model.face_mask.astype(face_w.dtype), axis=1)[:, None]
+    wall_gap = model.wall_gap0 + vec.dot(vec.add(dc, w_change), w_normal) - speed * time
+    tangents = model.wall_tangents[model.wall_index]
+    wall_frame = tuple(vec.parts(e) for e in (w_normal, tangents[:, 0], tangents[:, 1])[:m_w])
+    wall_ang = tuple(vec.cross(w_arm, e) for e in wall_frame)
+    wall_w = inv_mass[c] + vec.dot(wall_ang[0], vec.matvec(ic, wall_ang[0]))
     face_d = face_w * points
     compliance = None
     if scene.contact_stiffness is not None:
@@ -106,36 +115,19 @@ def contact_geometry(model, params, scene, displacement, rotation, bond_frame, t
         face_d = face_d + compliance
     return Contacts(
         face_compliance=compliance,
-        face_frame=jnp.transpose(frame, (1, 2, 0)),
-        face_ang=jnp.transpose(ang, (2, 3, 4, 0, 1)),
+        face_frame=tuple(bond_frame[:m_f]),
+        face_ang=ang,
         face_gap=face_gap,
         # A padded face has no points (face_d = 0): a finite step keeps reverse mode NaN-free.
         face_rho=model.jacobi_step / jnp.where(points > 0, face_d, 1.0),
         face_mask=model.face_mask,
-        wall_frame=jnp.transpose(wall_frame, (1, 2, 0)),
-        wall_ang=jnp.transpose(wall_ang, (1, 2, 0)),
+        wall_frame=wall_frame,
+        wall_ang=wall_ang,
         wall_gap=wall_gap,
         wall_speed=speed,
         wall_rho=model.jacobi_step / (wall_w * model.wall_multiplicity),
         wall_mask=model.wall_mask,
     )
-
-
-def unstacked(contacts: Contacts) -> Contacts:
-    """``contacts`` with its frame and arm rows as nested tuples of their ``[b(, k)]`` / ``[w]``
-    components. Once per solve: inside the iteration, the transpose of reading a component
-    of a stacked array pads it back to the full array, and the reverse pass then adds the
-    rows' cotangents as padded arrays, every iteration (~1/7 of a step's reverse pass at
-    N = 500, benchmarks/RESULTS.md)."""
-    def split(x, depth):
-        return tuple(split(a, depth - 1) for a in x) if depth else x
-
-    dashpots = contacts.dashpots
-    if dashpots is not None:
-        dashpots = dashpots.replace(frame=split(dashpots.frame, 2), ang=split(dashpots.ang, 3))
-    return contacts.replace(face_frame=split(contacts.face_frame, 2), face_ang=split(contacts.face_ang, 3),
-                            wall_frame=split(contacts.wall_frame, 2), wall_ang=split(contacts.wall_ang, 2),
-                            dashpots=dashpots)
 
 
 def _weighted(weights, rows):

@@ -22,13 +22,13 @@ __all__ = ["DashpotRows", "dashpot_rows"]
 
 @pytree_dataclass
 class DashpotRows:
-    """Component-major like ``Contacts``: ``frame [c, 3, b]`` (bond frame rows, c = 3 in case
-    A, 1 in case B), ``ang [2, c, 3, b]`` (arm x e for p and q, the arms from the centroids to
-    the seeds), ``rho`` and ``decay [c, b]`` (the row's update coefficients), ``mask [b]``
-    (intact bonds)."""
+    """Component tuples like ``Contacts``: ``frame`` (c bond frame rows, c = 3 in case A, 1 in
+    case B, components ``[b]``), ``ang`` (a pair, p then q, of c rows arm x e, the arms from
+    the centroids to the seeds), ``rho`` and ``decay [c, b]`` (the row's update
+    coefficients), ``mask [b]`` (intact bonds)."""
 
-    frame: jnp.ndarray
-    ang: jnp.ndarray
+    frame: tuple
+    ang: tuple
     rho: jnp.ndarray
     decay: jnp.ndarray
     mask: jnp.ndarray
@@ -38,9 +38,10 @@ def dashpot_rows(model, scene, frame, arm, eta, intact, inv_inertia) -> DashpotR
     """The dashpot rows in the configuration where the step's problem is posed.
 
     Args:
-        frame: ``[b, 3, 3]`` bond frames; arm: ``[b, 2, 3]`` centroid-to-seed arms of p and q.
+        frame: the bond frames (rows, components ``[b]``); arm: the centroid-to-seed arms of
+            p and q (a pair of vectors).
         eta: ``[b, c]`` dashpot coefficients; intact: ``[b]``.
-        inv_inertia: ``[n, 3, 3]`` world-frame inverse inertia.
+        inv_inertia: world-frame inverse inertia (rows, components ``[n]``).
 
     The Jacobi step of a row is ``omega / (W_rr m + 1 / a)`` with ``W_rr`` the row's effective
     inverse mass and ``m`` its multiplicity: the bond's normal row (and, with cell friction,
@@ -48,11 +49,12 @@ def dashpot_rows(model, scene, frame, arm, eta, intact, inv_inertia) -> DashpotR
     """
     n_comp = eta.shape[1]
     p, q = model.bond_cells[:, 0], model.bond_cells[:, 1]
-    e = frame[:, :n_comp]
-    ang = vec.cross(arm[:, :, None, :], e[:, None, :, :])  # [b, 2, c, 3]
+    e = tuple(frame[:n_comp])
+    ang = tuple(tuple(vec.cross(arm[s], row) for row in e) for s in (0, 1))
     inv_mass = 1.0 / model.mass
-    inv_i = jnp.stack([inv_inertia[p], inv_inertia[q]], axis=1)[:, :, None]  # [b, 2, 1, 3, 3]
-    w_rr = (inv_mass[p] + inv_mass[q])[:, None] + vec.sum_axis(vec.dot(ang, vec.matvec(inv_i, ang)), axis=1)
+    inv_i = tuple(tuple(vec.at(row, cells) for row in vec.rows(inv_inertia)) for cells in (p, q))
+    w_rr = (inv_mass[p] + inv_mass[q])[:, None] + jnp.stack([
+        sum(vec.dot(ang[s][c], vec.matvec(inv_i[s], ang[s][c])) for s in (0, 1)) for c in range(n_comp)], axis=1)
     points = vec.sum_axis(model.face_mask.astype(w_rr.dtype), axis=1)
     shared = jnp.ones((n_comp,), w_rr.dtype)
     if not scene.cell_friction:
@@ -61,8 +63,8 @@ def dashpot_rows(model, scene, frame, arm, eta, intact, inv_inertia) -> DashpotR
     a = model.dt * eta
     denominator = a * w_rr * mult + 1.0
     return DashpotRows(
-        frame=jnp.transpose(e, (1, 2, 0)),
-        ang=jnp.transpose(ang, (1, 2, 3, 0)),
+        frame=e,
+        ang=ang,
         rho=(model.jacobi_step * a / denominator).T,
         decay=(model.jacobi_step / denominator).T,
         mask=intact,

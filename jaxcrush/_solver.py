@@ -44,7 +44,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import _vec as vec
-from ._contacts import impulses_to_cells, relative_velocities, unstacked
+from ._contacts import impulses_to_cells, relative_velocities
 
 __all__ = ["project_cone", "solve_contacts"]
 
@@ -92,7 +92,7 @@ def _dashpot_update(impulse, u, rows):
 def _velocities(data, impulses):
     """``[n, 6]`` end-of-step (v, w) of the cells under ``impulses``."""
     imp = impulses_to_cells(data["model"], data["contacts"], impulses)
-    dw = vec.matvec(data["inv_inertia"], imp[:, 3:])
+    dw = jnp.stack(vec.matvec(data["inv_inertia"], imp[:, 3:]), axis=1)
     return data["v6_free"] + jnp.concatenate([imp[:, :3] * data["inv_mass"], dw], axis=1)
 
 
@@ -239,7 +239,7 @@ def solve_contacts(model, contacts, params, scene, v_free, w_free, inv_inertia, 
 
     Args:
         v_free, w_free: ``[n, 3]`` velocities without contact impulses.
-        inv_inertia: ``[n, 3, 3]`` world-frame inverse inertia.
+        inv_inertia: world-frame inverse inertia (rows, components ``[n]``: ``_vec``).
         start: the starting impulses (the warm start), a tuple ``(face [m, b, k], wall [m, w])``
             with ``bond [c, b]`` third when ``contacts`` has dashpot rows (``_dashpots``:
             unconstrained rows, updated like the others and never projected).
@@ -250,7 +250,6 @@ def solve_contacts(model, contacts, params, scene, v_free, w_free, inv_inertia, 
         like ``start``.
     """
     theta_dt = scene.theta * dt
-    contacts = unstacked(contacts)
     v6_free = jnp.concatenate([v_free, w_free], axis=1)
     data = {"model": model, "contacts": contacts, "v6_free": v6_free, "inv_inertia": inv_inertia,
             "inv_mass": (1.0 / model.mass)[:, None],

@@ -44,7 +44,8 @@ class StepInfo:
 
 
 def world_tensor(rotation, tensor):
-    """``[n, 3, 3]`` ``R T R^T``: a reference-frame tensor in the rotated configuration."""
+    """``R T R^T`` (rows, components ``[n]``): a reference-frame tensor ``T [n, 3, 3]`` in the
+    configuration ``rotation [n, 4]``."""
     r = rot.matrix(rotation)
     return vec.matmul(vec.matmul(r, tensor), vec.transpose(r))
 
@@ -70,11 +71,11 @@ def step(scene, model, params, state: State, remat: bool = False):
     )
     inertia = world_tensor(rot_m, model.inertia)
     inv_inertia = world_tensor(rot_m, model.inv_inertia)
-    gyro = vec.cross(w, vec.matvec(inertia, w))
+    gyro = vec.join(vec.cross(w, vec.matvec(inertia, w)))
     v_free = v + dt * force / model.mass[:, None]
     if scene.gravity is not None:
         v_free = v_free + dt * jnp.asarray(scene.gravity, v.dtype)
-    w_free = w + dt * vec.matvec(inv_inertia, torque - gyro)
+    w_free = w + dt * vec.join(vec.matvec(inv_inertia, torque - gyro))
 
     contacts = contact_geometry(model, params, scene, disp_m, rot_m, geometry[0], time_m, inv_inertia)
     start = (state.face_impulse, state.wall_impulse)
@@ -82,7 +83,7 @@ def step(scene, model, params, state: State, remat: bool = False):
         eta = dashpot_eta(model, params, 3 if scene.bond_tangential else 1)
         if scene.bond_breakage == "smooth":
             eta = eta * (1.0 - damage)[:, None]
-        arm = model.bond_arm + geometry[2]
+        arm = tuple(vec.add(model.bond_arm[:, s], geometry[2][s]) for s in (0, 1))
         contacts = contacts.replace(dashpots=dashpot_rows(model, scene, geometry[0], arm, eta, intact, inv_inertia))
         start = start + (state.bond_impulse,)
     if not scene.solver.warm_start:
@@ -107,7 +108,7 @@ def step(scene, model, params, state: State, remat: bool = False):
     if scene.gravity is not None:
         g = jnp.asarray(scene.gravity, v.dtype)
         work = work + 0.5 * dt * jnp.sum(model.mass * vec.dot(v + v_new, g))
-    jw = jnp.stack([vec.sum_axis(pw * contacts.wall_frame[:, i], axis=0) for i in range(3)], axis=1)  # [w, 3]
+    jw = jnp.stack(vec.combine(pw.T, contacts.wall_frame), axis=1)  # [w, 3]
     wall_impulse = jnp.zeros((n_walls, 3), jw.dtype).at[model.wall_index].add(jw)
     end_gap = jnp.concatenate([
         jnp.where(model.face_mask, contacts.face_gap + theta * dt * uf1[0], jnp.inf).ravel(),
