@@ -17,6 +17,7 @@ drift; both are stable below the limit of ``_timestep``.
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 from . import _rotation as rot
@@ -63,6 +64,10 @@ def step(scene, model, params, state: State, remat: bool = False):
     v, w = state.velocity, state.angular_velocity
 
     disp_m, rot_m = _drift(state.displacement, state.rotation, v, w, (1.0 - theta) * dt)
+    # Materialised once: XLA would otherwise fuse the drift (its cos and sin) into every
+    # per-component gather of it and recompute it per bond and face point (forward mode
+    # with the implicit solver derivative 1.4x slower at N = 500, benchmarks/RESULTS.md).
+    disp_m, rot_m = jax.lax.optimization_barrier((disp_m, rot_m))
     time_m = (state.step + (1.0 - theta)) * dt
 
     geometry = bond_geometry(model, disp_m, rot_m)
