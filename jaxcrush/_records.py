@@ -14,6 +14,7 @@ import jax.numpy as jnp
 
 from . import _vec as vec
 from ._bonds import bond_geometry, bond_stretch, elastic_energy
+from ._solver import SOLUTION_NAME
 from ._step import step, world_tensor
 
 __all__ = ["run_records", "RECORD_FIELDS"]
@@ -69,7 +70,9 @@ def run_records(scene, model, params, state, n_records: int, record_every: int, 
     iteration: the backward pass keeps the state at every record boundary and, while it
     recomputes one record, at every step of it, and the solver's impulses at every iteration
     of one step at a time: memory ~ (n_records + record_every) states + one step's iterates,
-    i.e. ~sqrt(steps) with record_every ~ sqrt(steps), for three extra forward passes.
+    i.e. ~sqrt(steps) with record_every ~ sqrt(steps), for three extra forward passes. With
+    ``Solver(derivative="implicit")`` the recomputed record also keeps each step's contact
+    solution (memory + record_every impulses), and the steps' recomputation skips the solve.
     """
     n_walls = len(scene.walls)
     dtype = state.velocity.dtype
@@ -81,7 +84,10 @@ def run_records(scene, model, params, state, n_records: int, record_every: int, 
                 jnp.maximum(res, info.residual), jnp.maximum(pen, info.penetration)), None
 
     if remat:
-        one_step = jax.checkpoint(one_step)
+        # Keeping each step's contact solution (implicit derivative only: the unrolled one
+        # needs every iterate) spares the backward pass the solver's iterations, for one
+        # record's impulses of memory.
+        one_step = jax.checkpoint(one_step, policy=jax.checkpoint_policies.save_only_these_names(SOLUTION_NAME))
 
     def one_record(st, _):
         zero = jnp.zeros((), dtype)

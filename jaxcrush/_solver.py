@@ -41,12 +41,16 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+from jax.ad_checkpoint import checkpoint_name
 import numpy as np
 
 from . import _vec as vec
 from ._contacts import impulses_to_cells, relative_velocities
 
-__all__ = ["project_cone", "solve_contacts"]
+__all__ = ["project_cone", "solve_contacts", "SOLUTION_NAME"]
+
+# The ``checkpoint_name`` of a solve's impulses with the implicit derivative.
+SOLUTION_NAME = "contact_solution"
 
 
 def _norm2(a, b):
@@ -224,6 +228,9 @@ def _implicit(scene):
         data, start = primals
         d_data, d_start = tangents
         impulses, iters, res = _iterate(scene, data, start, False)
+        # Named so that a checkpointed step can keep the solution: its backward pass then
+        # reruns the step without the iterations (the tangent below needs only P).
+        impulses = tuple(checkpoint_name(i, SOLUTION_NAME) for i in impulses)
         rhs = jax.jvp(lambda d: _project_step(scene, d, impulses), (data,), (d_data,))[1]
         lin = jax.linearize(lambda p: _project_step(scene, data, p), impulses)[1]
         advance, state = _method(scene, data, lambda x: tuple(a + b for a, b in zip(lin(x), rhs)), d_start,
