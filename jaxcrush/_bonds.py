@@ -186,8 +186,8 @@ def bond_update(model, params, scene, state, geometry, displacement, rotation, v
         f = vec.scale(-1.0, vec.combine(tension, frame[:n_comp]))
         # Rows [2b, 6] of (force, torque) components, on q then (opposite) on p.
         both = scatter_add(jnp.concatenate([
-            jnp.stack(f + vec.cross(arm[1], f), axis=1),
-            -jnp.stack(f + vec.cross(arm[0], f), axis=1),
+            vec.join(f + vec.cross(arm[1], f)),
+            -vec.join(f + vec.cross(arm[0], f)),
         ]), jnp.concatenate([q, p]), n)
         force, torque = both[:, :3], both[:, 3:]
     if smooth:

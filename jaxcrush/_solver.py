@@ -96,7 +96,7 @@ def _dashpot_update(impulse, u, rows):
 def _velocities(data, impulses):
     """``[n, 6]`` end-of-step (v, w) of the cells under ``impulses``."""
     imp = impulses_to_cells(data["model"], data["contacts"], impulses)
-    dw = jnp.stack(vec.matvec(data["inv_inertia"], imp[:, 3:]), axis=1)
+    dw = vec.join(vec.matvec(data["inv_inertia"], imp[:, 3:]))
     return data["v6_free"] + jnp.concatenate([imp[:, :3] * data["inv_mass"], dw], axis=1)
 
 

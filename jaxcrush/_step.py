@@ -113,7 +113,7 @@ def step(scene, model, params, state: State, remat: bool = False):
     if scene.gravity is not None:
         g = jnp.asarray(scene.gravity, v.dtype)
         work = work + 0.5 * dt * jnp.sum(model.mass * vec.dot(v + v_new, g))
-    jw = jnp.stack(vec.combine(pw.T, contacts.wall_frame), axis=1)  # [w, 3]
+    jw = vec.join(vec.combine(pw.T, contacts.wall_frame))  # [w, 3]
     wall_impulse = jnp.zeros((n_walls, 3), jw.dtype).at[model.wall_index].add(jw)
     end_gap = jnp.concatenate([
         jnp.where(model.face_mask, contacts.face_gap + theta * dt * uf1[0], jnp.inf).ravel(),
