@@ -18,7 +18,7 @@ import numpy as np
 
 from ._store import params_to_dict, atomic_write, scene_to_dict
 
-__all__ = ["fingerprint", "save_checkpoint", "load_checkpoint"]
+__all__ = ["fingerprint", "save_checkpoint", "load_checkpoint", "beside"]
 
 _FORMAT = "jaxcrush-checkpoint"
 
@@ -30,6 +30,12 @@ def fingerprint(tessellation, scene, params, dt: float, record_every: int, recor
     digest = hashlib.sha256(payload.encode())
     digest.update(np.ascontiguousarray(tessellation.seeds, float).tobytes())
     return digest.hexdigest()
+
+
+def beside(path, name: str) -> pathlib.Path:
+    """The path of a related run's checkpoint next to ``path``: ``run.h5`` -> ``run.<name>.h5``."""
+    path = pathlib.Path(path)
+    return path.with_name(f"{path.stem}.{name}{path.suffix}")
 
 
 def save_checkpoint(path, key: str, state, chunks: list[dict]) -> None:

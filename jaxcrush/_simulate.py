@@ -10,7 +10,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._checkpoint import fingerprint, load_checkpoint, save_checkpoint
+from ._checkpoint import beside, fingerprint, load_checkpoint, save_checkpoint
 from ._model import build_model, to_device
 from ._params import Params
 from ._records import RECORD_FIELDS, run_records
@@ -199,8 +199,9 @@ def simulate(tessellation, scene, params=None, *, dt=None, dt_safety: float = 0.
 
     Ctrl-C (``KeyboardInterrupt``) between or during chunks ends the run cleanly: the result
     of the chunks done, with status "interrupted" (and a checkpoint, if enabled). A scene with
-    wall gaps in units of zeta0 first runs ``scene.unshifted()`` (same arguments, no
-    checkpoint); its delta_crit is ``result.zeta0``.
+    wall gaps in units of zeta0 first runs ``scene.unshifted()`` (same arguments; with a
+    checkpoint ``run.h5``, its own ``run.unshifted.h5`` beside it); its delta_crit is
+    ``result.zeta0``.
 
     Args:
         params: physical parameters (default: ``Params.for_case(scene.case)``).
@@ -214,8 +215,9 @@ def simulate(tessellation, scene, params=None, *, dt=None, dt_safety: float = 0.
         max_steps: optional cap on the number of steps.
         progress: show a progress bar.
         checkpoint: a file path: the state and records are saved there every
-            ``checkpoint_every`` chunks (and on Ctrl-C), and a run whose checkpoint exists
-            resumes from it (to the result of an uninterrupted run). The file is left in place.
+            ``checkpoint_every`` chunks, on Ctrl-C and at the end, and a run whose checkpoint
+            exists resumes from it (to the result of an uninterrupted run; a finished run's
+            checkpoint gives its result back without stepping). The file is left in place.
     """
     check_run_control(max_displacement, stop_after_peak, record_interval, records_per_chunk)
     if not (isinstance(checkpoint_every, int) and checkpoint_every >= 1):
@@ -225,7 +227,10 @@ def simulate(tessellation, scene, params=None, *, dt=None, dt_safety: float = 0.
         control = dict(dt=dt, dt_safety=dt_safety, force_dt=force_dt, max_displacement=max_displacement,
                        stop_after_peak=stop_after_peak, record_interval=record_interval,
                        records_per_chunk=records_per_chunk, max_steps=max_steps, progress=progress)
-        zeta0 = zeta0_of(simulate(tessellation, scene.unshifted(), params, **control))
+        # The first run is checkpointed too: in a long study it is half the work.
+        first = None if checkpoint is None else beside(checkpoint, "unshifted")
+        zeta0 = zeta0_of(simulate(tessellation, scene.unshifted(), params, **control, checkpoint=first,
+                                  checkpoint_every=checkpoint_every))
         result = simulate(tessellation, scene.with_zeta0(zeta0), params, **control, checkpoint=checkpoint,
                           checkpoint_every=checkpoint_every)
         return dataclasses.replace(result, zeta0=zeta0)
@@ -254,7 +259,7 @@ def simulate(tessellation, scene, params=None, *, dt=None, dt_safety: float = 0.
             rec = jax.device_get(rec)
             state = new_state
             run.update(rec, int(state.step), int(state.bad_step), int(state.bad_quantity))
-            if key is not None and run.status is None and len(run.chunks) % checkpoint_every == 0:
+            if key is not None and (run.status is not None or len(run.chunks) % checkpoint_every == 0):
                 save_checkpoint(checkpoint, key, jax.device_get(state), run.chunks)
             if bar is not None:
                 bar.update(min(run.top, max_displacement) - bar.n)

@@ -138,3 +138,23 @@ def test_killed_run_resumes_to_the_uninterrupted_result(tmp_path):
     tess = jc.tessellate_cylinder(40, seed=4)
     with pytest.raises(ValueError, match="belongs to another run"):
         jc.simulate(tess, jc.Scene.diametral("A"), checkpoint=ckpt, progress=False)
+
+
+def test_shifted_scene_checkpoints_both_runs_and_a_finished_one_replays(tmp_path):
+    # Gaps in units of zeta0: the unshifted run that defines zeta0 gets its own checkpoint
+    # beside the main one, and both are saved at the end, so rerunning steps nothing.
+    tess = jc.tessellate_cylinder(24, seed=1)
+    scene = jc.Scene.three_contacts(0.5, "A", gap=0.5, gap_unit="zeta0")
+    run = dict(max_displacement=6e-3, stop_after_peak=0.5, records_per_chunk=4, progress=False)
+    ckpt = tmp_path / "run.h5"
+    first = jc.simulate(tess, scene, checkpoint=ckpt, checkpoint_every=1000, **run)
+    unshifted = jc.simulate(tess, scene.unshifted(), **run)
+    assert first.zeta0 == unshifted.delta_crit
+    with h5py.File(tmp_path / "run.unshifted.h5") as f:
+        assert int(f["state/step"][()]) == unshifted.steps
+    with h5py.File(ckpt) as f:
+        assert int(f["state/step"][()]) == first.steps
+    again = jc.simulate(tess, scene, checkpoint=ckpt, checkpoint_every=1000, **run)
+    assert again.zeta0 == first.zeta0 and again.steps == first.steps and again.status == first.status
+    np.testing.assert_array_equal(again.wall_normal_force, first.wall_normal_force)
+    np.testing.assert_array_equal(again.bond_break_step, first.bond_break_step)
