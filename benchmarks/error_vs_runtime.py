@@ -200,8 +200,9 @@ def write_results(path: pathlib.Path, text: str):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--quick", action="store_true", help="N = 80, a few variants, reference K = 500")
-    ap.add_argument("--reference-iterations", type=int, default=None, help="default 1000 (500 with --quick)")
+    ap.add_argument("--quick", action="store_true", help="N = 80, a few variants, reference K = 500 (case B 2000)")
+    ap.add_argument("--reference-iterations", type=int, default=None,
+                    help="default 1000 (500 with --quick) in case A, 2000 in case B")
     ap.add_argument("--sizes", type=int, nargs="+")
     ap.add_argument("--scenes", nargs="+", default=list(SCENES), choices=list(SCENES))
     ap.add_argument("--cases", nargs="+", default=["A", "B"], choices=["A", "B"])
@@ -215,7 +216,6 @@ def main():
                     help="write the tables from these --json logs instead of running")
     args = ap.parse_args()
     sizes = args.sizes or ([80] if args.quick else [500, 2000])
-    ref_k = args.reference_iterations or (500 if args.quick else 1000)
     variants = args.variants or (QUICK_VARIANTS if args.quick else tuple(VARIANTS))
     for name in variants:
         if name not in VARIANTS:
@@ -243,6 +243,9 @@ def main():
                         with open(args.json, "a") as f:
                             f.write(json.dumps({"scene": key, "machine": machine.lstrip("# "), **row}) + "\n")
 
+                # Case B's frictional network needs more: its default is 1000, and at N = 500 that
+                # is within 0.4 % of 2000 where 500 is 3.5 % off (benchmarks/RESULTS.md).
+                ref_k = args.reference_iterations or (2000 if case == "B" else 500 if args.quick else 1000)
                 results[key] = measure(tess, SCENES[scene], case, variants, ref_k, log, check=not args.no_check)
     for rows in results.values():
         for r in rows:

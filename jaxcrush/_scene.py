@@ -71,7 +71,8 @@ class Solver:
         max_iter: iteration cap per time step (the loop is fixed-length and freezes once
             converged, so that it vmaps and differentiates). A ``Scene`` given no solver
             takes ``default_solver(case, bond_damping)`` (200 in case A with its default
-            implicit dashpots, 100 with explicit ones, 500 in case B).
+            implicit dashpots, 100 with explicit ones, 1000 in case B with its default
+            explicit dashpots, 500 with implicit ones).
         tol: stop when the relative impulse change ``|P_k+1 - P_k| / |P_k+1|`` falls below it;
             0 (default) runs ``max_iter`` iterations and compiles no stopping test (the
             change falls only ~1/k, a poor test: DESIGN.md section 3).
@@ -181,10 +182,10 @@ class Scene:
             recovers the rigid model. Wall contacts stay rigid. Needs the gap law.
         solver: contact-solver settings; default ``default_solver(case, bond_damping)``: APGD
             with 200 iterations in case A with implicit dashpots (the solve carries their rows
-            too), 100 with explicit ones, 500 in case B, where the frictional network needs
-            them (issue 4's grid, benchmarks/RESULTS.md: with 100, Fmax is 5.6 % high at
-            alpha = 0 and 54 % low at alpha = 60 deg; from 500 on, the runs agree within the
-            scatter of converged runs).
+            too), 100 with explicit ones, 1000 in case B (500 with implicit dashpots), where
+            the frictional network needs them (issue 4's grid, benchmarks/RESULTS.md: with 100,
+            Fmax is 5.6 % high at alpha = 0 and 54 % low at alpha = 60 deg; at N = 500, alpha =
+            60 deg, 500 iterations are 3.5 % low and 1000 within 0.4 % of a 2000-iteration run).
         gravity: a body acceleration (units of d / tau^2), or None (the paper's scenes: no
             gravity term is compiled).
         dtype: ``"float64"`` or ``"float32"`` (state stored as displacements from the
@@ -337,7 +338,7 @@ def _check_case(case):
 # and damping (benchmarks/RESULTS.md, "Error against run time"; case B with implicit dashpots
 # is not measured at 500).
 _CASE_DAMPING = {"A": "implicit", "B": "explicit"}
-_ITERATIONS = {("A", "implicit"): 200, ("A", "explicit"): 100, ("B", "implicit"): 500, ("B", "explicit"): 500}
+_ITERATIONS = {("A", "implicit"): 200, ("A", "explicit"): 100, ("B", "implicit"): 500, ("B", "explicit"): 1000}
 
 
 def default_bond_damping(case: str, bond_forces: str = "points") -> str:
@@ -349,8 +350,9 @@ def default_bond_damping(case: str, bond_forces: str = "points") -> str:
 
 def default_solver(case: str, bond_damping: str | None = None, **settings) -> Solver:
     """The default contact solver of a case and bond damping (None: the case's default):
-    APGD, 200 iterations in case A with implicit dashpots, 100 with explicit ones, 500 in
-    case B; ``settings`` (Solver fields) override it."""
+    APGD, 200 iterations in case A with implicit dashpots, 100 with explicit ones, 1000 in
+    case B with explicit dashpots, 500 with implicit ones; ``settings`` (Solver fields)
+    override it."""
     _check_case(case)
     damping = default_bond_damping(case) if bond_damping is None else bond_damping
     if damping not in _BOND_DAMPING:
