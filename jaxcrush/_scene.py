@@ -335,8 +335,8 @@ def _check_case(case):
 
 
 # The default bond damping per case, and the iterations per step of the default solver per case
-# and damping (benchmarks/RESULTS.md, "Error against run time"; case B with implicit dashpots
-# is not measured at 500).
+# and damping (benchmarks/RESULTS.md, "Error against run time"; case B with implicit dashpots,
+# not its default, is measured at N = 80 only, and its 500 is not measured at N = 500).
 _CASE_DAMPING = {"A": "implicit", "B": "explicit"}
 _ITERATIONS = {("A", "implicit"): 200, ("A", "explicit"): 100, ("B", "implicit"): 500, ("B", "explicit"): 1000}
 
