@@ -20,9 +20,9 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxcrush as jc
-from jaxcrush._records import run_records
-from jaxcrush._simulate import prepare
-from jaxcrush._state import initial_state
+from jaxcrush.dynamics.scan import run_records
+from jaxcrush.model.prepare import prepare
+from jaxcrush.dynamics.state import initial_state
 
 from _machine import describe_machine
 

@@ -51,7 +51,7 @@ def measure(fn, args, repeat):
 
 def run(n_cells, repeat, derivative="unrolled"):
     import jaxcrush as jc
-    from jaxcrush._gradients import forward_program, reverse_program
+    from jaxcrush.run.gradients import forward_program, reverse_program
 
     solver = jc.Solver(method="jacobi", max_iter=30, derivative=derivative)
     smooth = dict(bond_breakage="smooth", contact_stiffness=100.0, bond_damping="explicit", solver=solver)

@@ -57,7 +57,7 @@ def run_case(n_cells, scene, params, kwargs, seed_kwargs, steps, seed=0):
     seeds = jc.random_seeds(domain, n_cells, seed=seed, **seed_kwargs)
     tess = jc.tessellate(seeds, domain)
     if over is not None:
-        from jaxcrush._simulate import prepare_host
+        from jaxcrush.model.prepare import prepare_host
 
         kwargs["dt"] = over * prepare_host(tess, scene, params)[2]["dt_limit"]
     try:

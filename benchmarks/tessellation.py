@@ -9,12 +9,16 @@ process (290 plane walls, custom output), their ratio, and a check that both agr
 from __future__ import annotations
 
 import argparse
+import pathlib
+import sys
 import time
 
 import numpy as np
 
 import jaxcrush as jc
-from jaxcrush._voro import have_voro, run_voro
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "tests"))
+from voro import have_voro, run_voro  # noqa: E402  (the tests' voro++ oracle)
 
 from _machine import describe_machine
 

@@ -8,20 +8,20 @@ import jax as _jax
 
 _jax.config.update("jax_enable_x64", True)
 
-from ._analysis import (Fragments, classify_pattern, crack_surface, damage_zone_width, fragments,
-                        percolation)
-from ._domain import Box, Polytope, Prism
-from ._ensemble import Member, simulate_ensemble
-from ._gradients import EnsembleSensitivity, FmaxObjective, Sensitivity, ensemble_fmax_and_grad, fmax_and_grad
 from ._params import Params
+from ._result import Result, RunControl
 from ._scene import Scene, Solver, Wall, default_bond_damping, default_solver
-from ._seeds import random_seeds
-from ._simulate import Result, simulate
-from ._state import State
-from ._study import Study, run_study
-from ._tessellation import Tessellation, tessellate, tessellate_cylinder
-
-__version__ = "0.1.0"
+from ._version import __version__  # noqa: F401
+from .dynamics.state import State
+from .grain.domain import Box, Polytope, Prism
+from .grain.fragments import Fragments, fragments
+from .grain.seeds import random_seeds
+from .grain.tessellation import Tessellation, tessellate, tessellate_cylinder
+from .run.ensemble import Member, simulate_ensemble
+from .run.gradients import EnsembleSensitivity, FmaxObjective, Sensitivity, ensemble_fmax_and_grad, fmax_and_grad
+from .run.simulate import simulate
+from .study.analysis import classify_pattern, crack_surface, damage_zone_width, percolation
+from .study.study import Study, run_study
 
 __all__ = [
     "Box",
@@ -40,6 +40,7 @@ __all__ = [
     "Polytope",
     "Prism",
     "Result",
+    "RunControl",
     "Sensitivity",
     "Scene",
     "Solver",

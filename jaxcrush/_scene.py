@@ -75,7 +75,7 @@ class Solver:
             explicit dashpots, 500 with implicit ones).
         tol: stop when the relative impulse change ``|P_k+1 - P_k| / |P_k+1|`` falls below it;
             0 (default) runs ``max_iter`` iterations and compiles no stopping test (the
-            change falls only ~1/k, a poor test: DESIGN.md section 3).
+            change falls only ~1/k, a poor test: docs/model.md section 6).
         relaxation: the step is ``relaxation / lambda_max(D^-1 W)`` (D the diagonal of the
             Delassus operator W, scaled by multiplicity); must lie in (0, 2) for Jacobi to
             converge on the frictionless problem, and at most 1 for APGD. Default: 1.9 for
@@ -98,7 +98,7 @@ class Solver:
             as run; ``"implicit"`` solves the linearised contact problem at the last iterate
             (the implicit-function derivative, exact when the solve has converged), with the
             same method and iteration count, from the warm start's tangent: cheaper, and
-            off by as much as the solve is from converged (``_solver``; benchmarks/RESULTS.md).
+            off by as much as the solve is from converged (``dynamics.solver``; benchmarks/RESULTS.md).
             The values are the same.
     """
 
@@ -172,7 +172,7 @@ class Scene:
             at ``q + (1 - theta) dt v`` and positions advance by ``theta dt v+`` from there.
         contact_law: ``"gap"`` (default): the end-of-step gap stays >= 0 (drift-free;
             inelastic impacts need theta = 1) or ``"velocity"``: Moreau's velocity-level law
-            (inelastic for any theta; overlaps are not corrected). See ``_solver``.
+            (inelastic for any theta; overlaps are not corrected). See ``dynamics.solver``.
         contact_correction: with the gap law, the fraction of an overlap removed per step,
             in (0, 1].
         contact_stiffness: None (default): rigid cell-cell contacts. A number kappa > 0:

@@ -2,7 +2,7 @@
 # # Sensitivity of Fmax to the bond parameters
 #
 # The smoothed model (damage ramp of width `break_width`, compliant cell contacts, projected
-# Jacobi: a differentiable, non-chaotic discrete dynamics; see `jaxcrush/_gradients.py`)
+# Jacobi: a differentiable, non-chaotic discrete dynamics; see `jaxcrush/run/gradients.py`)
 # gives dFmax/dp by automatic differentiation: forward mode for a few scalars over an
 # ensemble of contact angles and replicates, reverse mode for a per-bond map. Set
 # `JAXCRUSH_SMALL=1` for a tiny grid (the test suite does).

@@ -4,7 +4,7 @@
 import sys
 
 import jaxcrush as jc
-from jaxcrush._store import write_members
+from jaxcrush.io.store import write_members
 
 RUN = dict(max_displacement=1.2e-3, stop_after_peak=None, records_per_chunk=2, progress=False)
 

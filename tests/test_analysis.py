@@ -109,7 +109,7 @@ def test_crack_pattern_rule(grain, alpha):
 def test_empty_crack_surface_is_a_valid_file(grain, tmp_path):
     import xml.etree.ElementTree as ET
 
-    from jaxcrush._export import write_mesh
+    from jaxcrush.io.export import write_mesh
 
     none = np.full(grain.n_faces, -1)
     write_mesh(tmp_path / "crack.vtu", jc.crack_surface(grain, none, none, 0.1), binary=False)

@@ -8,13 +8,13 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 import jaxcrush as jc
-from jaxcrush import _rotation as rot
-from jaxcrush._bonds import bond_geometry, bond_update, elastic_energy, stretch_at
-from jaxcrush._contacts import contact_geometry
-from jaxcrush._records import kinetic_energy
-from jaxcrush._simulate import prepare
-from jaxcrush._state import SHEAR_S, SHEAR_T, TENSION, initial_state
-from jaxcrush._step import step
+from jaxcrush.dynamics import rotation as rot
+from jaxcrush.dynamics.bonds import bond_geometry, bond_update, elastic_energy, stretch_at
+from jaxcrush.dynamics.contacts import contact_geometry
+from jaxcrush.dynamics.scan import kinetic_energy
+from jaxcrush.model.prepare import prepare
+from jaxcrush.dynamics.state import SHEAR_S, SHEAR_T, TENSION, initial_state
+from jaxcrush.dynamics.step import step
 
 FREE = jc.Scene(walls=(), wall_friction=False)
 
@@ -197,7 +197,7 @@ def test_uniaxial_tension_patch_test(mode):
 
     The rotations are held: in the paper's model (forces at the seeds) turning the cells about
     their seeds turns the bond frames at no cost and unloads the bonds; only the face
-    contacts stop it (DESIGN.md section 3). The affine solution opens every face point, so it
+    contacts stop it (docs/model.md section 6). The affine solution opens every face point, so it
     is an equilibrium of the full model with idle contacts."""
     dom = jc.Box([0, 0, 0], [2.0, 1.0, 1.0])
     tess = jc.tessellate(jc.random_seeds(dom, 300, seed=6, min_distance=0.08), dom)

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 
-from jaxcrush._cli import main
-from jaxcrush._config import SCHEMA, expand, parse_config
-from jaxcrush._store import read_store
-from jaxcrush._sweep import load_toml, run_sweep
+from jaxcrush.cli import main
+from jaxcrush.study.config import SCHEMA, expand, parse_config
+from jaxcrush.io.store import read_store
+from jaxcrush.study.sweep import load_toml, run_sweep
 
 SMALL = {"grain": {"cells": 24, "seed": [0, 1]}, "scene": {"kind": "three_contacts", "alpha_deg": [0.0, 30.0]},
          "run": {"max_displacement": 4e-4, "batch_size": 2, "records_per_chunk": 5}}

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 import jaxcrush as jc
-from jaxcrush._simulate import prepare
-from jaxcrush._state import initial_state
-from jaxcrush._step import step
+from jaxcrush.model.prepare import prepare
+from jaxcrush.dynamics.state import initial_state
+from jaxcrush.dynamics.step import step
 
 SOLVER = jc.Solver(max_iter=300, tol=1e-12, method="apgd")
 
@@ -77,7 +77,7 @@ def test_stack_under_gravity_carries_the_weight_above():
 
 def test_residual_converges():
     # The grain falling onto the bottom wall at 1e-4: the relative impulse change falls
-    # about as 1/K (DESIGN.md section 3: a poor stopping test) and the overlap at the end of
+    # about as 1/K (docs/model.md section 6: a poor stopping test) and the overlap at the end of
     # the step with it.
     tess = jc.tessellate_cylinder(120, seed=3)
     base = jc.Scene.diametral("B")

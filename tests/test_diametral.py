@@ -9,11 +9,11 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 import jaxcrush as jc
-from jaxcrush._model import stack_models, to_device
-from jaxcrush._records import run_records
-from jaxcrush._simulate import prepare, prepare_host
-from jaxcrush._state import initial_state
-from jaxcrush._step import step
+from jaxcrush.model.build import stack_models, to_device
+from jaxcrush.dynamics.scan import run_records
+from jaxcrush.model.prepare import prepare, prepare_host
+from jaxcrush.dynamics.state import initial_state
+from jaxcrush.dynamics.step import step
 
 
 @pytest.fixture(scope="module")

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 import jaxcrush as jc
-from jaxcrush._ensemble import _groups, batch_key
-from jaxcrush._pool import WorkerPool
+from jaxcrush.run.ensemble import _groups, batch_key
+from jaxcrush.run.pool import WorkerPool
 
 WORKER = pathlib.Path(__file__).with_name("_ensemble_worker.py")
 sys.path.insert(0, str(WORKER.parent))
@@ -38,7 +38,7 @@ def test_members_equal_their_single_runs():
 
 def test_members_of_the_regular_model_equal_their_single_runs_to_1e_12():
     # With compliant contacts and Jacobi the dynamics does not amplify round-off (see
-    # jaxcrush/_gradients.py): the same members, padded and vmapped, equal their single runs
+    # jaxcrush/run/gradients.py): the same members, padded and vmapped, equal their single runs
     # to 3e-14 after 100 steps, 1.0e-12 after 1050 (rigid contacts: 0.3-5e-12 after 100).
     ms = [dataclasses.replace(m, scene=m.scene.replace(contact_stiffness=100.0, solver=jc.Solver(method="jacobi",
                                                                                                max_iter=30)))

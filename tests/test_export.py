@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 import jaxcrush as jc
-from jaxcrush._cli import main
-from jaxcrush._export import cells_mesh, faces_mesh, write_mesh
+from jaxcrush.cli import main
+from jaxcrush.io.export import cells_mesh, faces_mesh, write_mesh
 
 
 def read_vtu(path):
@@ -65,7 +65,7 @@ def test_cli_run_writes_curve_figure_and_meshes(tmp_path, capsys):
     for name in ("force_displacement.png", "broken_bonds.png", "cells.vtu", "crack.vtu"):
         assert (tmp_path / name).stat().st_size > 0
     # The store holds the same run; the checkpoint is gone once it is written.
-    from jaxcrush._store import read_store
+    from jaxcrush.io.store import read_store
 
     attrs, members = read_store(tmp_path / "results.h5")
     assert attrs["config"]["cells"] == 40 and list(members) == ["m00000"]
@@ -127,7 +127,7 @@ def test_xdmf_time_series_reads_in_meshio(tmp_path):
     """meshio reads XDMF time series of triangles and quads (not polygons): ours round-trips."""
     import meshio
 
-    from jaxcrush._xdmf import write_xdmf
+    from jaxcrush.io.xdmf import write_xdmf
 
     rng = np.random.default_rng(1)
     mesh = meshio.Mesh(rng.random((6, 3)), [("triangle", np.array([[0, 1, 2], [2, 3, 4]])),

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 import jaxcrush as jc
-from jaxcrush._bonds import damage_ramp
-from jaxcrush._gradients import smooth_max
+from jaxcrush.dynamics.bonds import damage_ramp
+from jaxcrush.run.gradients import smooth_max
 
 # The smoothed model: damage ramp, compliant cell contacts, projected Jacobi (continuous in
 # the parameters; APGD's restarts are switches). Compliant contacts converge fast: 30

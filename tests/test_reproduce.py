@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from jaxcrush._claims import CLAIMS, evaluate_claims
-from jaxcrush._cli import main
-from jaxcrush._report import FIGURES, write_report
-from jaxcrush._study import Study, run_study
+from jaxcrush.study.claims import CLAIMS, evaluate_claims
+from jaxcrush.cli import main
+from jaxcrush.study.report import FIGURES, write_report
+from jaxcrush.study.study import Study, run_study
 
 
 @pytest.fixture(scope="module")

@@ -3,7 +3,7 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from jaxcrush import _rotation as rot
+from jaxcrush.dynamics import rotation as rot
 
 
 def vector(v):

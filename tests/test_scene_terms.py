@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 import jaxcrush as jc
-from jaxcrush._simulate import prepare
-from jaxcrush._state import initial_state
-from jaxcrush._step import step
+from jaxcrush.model.prepare import prepare
+from jaxcrush.dynamics.state import initial_state
+from jaxcrush.dynamics.step import step
 
 
 def count_work(jaxpr) -> int:

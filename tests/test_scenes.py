@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 import jaxcrush as jc
-from jaxcrush._config import expand, parse_config
-from jaxcrush._model import build_model
+from jaxcrush.study.config import expand, parse_config
+from jaxcrush.model.build import build_model
 
 
 @pytest.mark.parametrize("alpha", [0.0, math.pi / 6, math.pi / 3, math.radians(80)])

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 import jaxcrush as jc
-from jaxcrush import _store
-from jaxcrush._store import FORMAT_VERSION, read_store, write_members
+from jaxcrush.io import store as _store
+from jaxcrush.io.store import FORMAT_VERSION, read_store, write_members
 
 WORKER = pathlib.Path(__file__).with_name("_store_worker.py")
 sys.path.insert(0, str(WORKER.parent))

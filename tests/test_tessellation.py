@@ -7,7 +7,7 @@ from hypothesis import strategies as st
 from scipy.spatial import ConvexHull
 
 import jaxcrush as jc
-from jaxcrush._voro import have_voro, run_voro
+from voro import have_voro, run_voro
 
 
 def cell_faces(t, c):

@@ -1,0 +1,120 @@
+"""What a run returns: the ``Result`` of one run and the names of its recorded time series."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+__all__ = ["Result", "RunControl", "RECORD_FIELDS", "FIRST_PEAK_DROP", "rotation_vector"]
+
+# The first peak of a loading force (the paper's Fmax, crack initiation): its running maximum
+# at the first record where, with bonds broken, the force falls below this fraction of it.
+# The study's Fmax and the gradients' objective both end there.
+FIRST_PEAK_DROP = 0.8
+
+# The time series a run records (``dynamics.scan.run_records`` returns one array per name).
+RECORD_FIELDS = (
+    "time", "top_displacement", "wall_normal_force", "wall_tangential_force", "broken_count",
+    "kinetic_energy", "elastic_energy", "dissipated_energy", "work", "solver_iterations",
+    "solver_residual", "max_penetration",
+)
+
+
+@dataclasses.dataclass(frozen=True)
+class RunControl:
+    """When a run records and when it stops: the one home of these defaults, which
+    ``simulate``, ``simulate_ensemble``, the gradients, the TOML schema and the CLI read.
+    Values out of range raise ``ValueError`` on construction, before any work.
+
+    Attributes:
+        max_displacement: stop once the loading wall has travelled this far (d).
+        stop_after_peak: stop once bonds have broken and the loading force has fallen below
+            this fraction of its peak (None: never).
+        record_interval: wall travel between records (d).
+        records_per_chunk: records per jitted chunk (the host checks the stop criteria
+            between chunks).
+        max_steps: optional cap on the number of steps.
+    """
+
+    max_displacement: float = 6e-3
+    stop_after_peak: float | None = 0.3
+    record_interval: float = 2e-5
+    records_per_chunk: int = 20
+    max_steps: int | None = None
+
+    def __post_init__(self):
+        if not (np.isfinite(self.max_displacement) and self.max_displacement > 0):
+            raise ValueError(f"max_displacement must be a finite number > 0, got {self.max_displacement!r}")
+        if self.stop_after_peak is not None and not (0 < self.stop_after_peak < 1):
+            raise ValueError(f"stop_after_peak must lie in (0, 1) or be None, got {self.stop_after_peak!r}")
+        if not (np.isfinite(self.record_interval) and self.record_interval > 0):
+            raise ValueError(f"record_interval must be a finite number > 0, got {self.record_interval!r}")
+        if not (isinstance(self.records_per_chunk, int) and self.records_per_chunk >= 1):
+            raise ValueError(f"records_per_chunk must be an integer >= 1, got {self.records_per_chunk!r}")
+
+
+@dataclasses.dataclass
+class Result:
+    """One run. Units: d, m, tau (forces in k* d^2). ``T`` is the number of records.
+
+    Attributes:
+        time, top_displacement: ``[T]`` at the end of each record interval.
+        wall_normal_force, wall_tangential_force: ``[T, n_walls]`` mean force of each wall
+            on the grain over the interval (normal: compressive positive; tangential: magnitude).
+        wall_names: the walls, in the order of the force columns.
+        broken_count: ``[T, 3]`` broken bonds by mode (tension, shear t, shear s).
+        kinetic_energy, elastic_energy, dissipated_energy, work: ``[T]`` (dissipated: bond
+            damping + contacts + energy released by breaks; work: by the walls).
+        solver_iterations: ``[T]`` mean Jacobi iterations per step; solver_residual: ``[T]``
+            largest final relative impulse change; max_penetration: ``[T]`` largest predicted
+            overlap at a step's end.
+        fmax, delta_crit: peak of the loading wall's force and the top displacement there.
+        bond_break_step, bond_break_mode: ``[n_bonds]`` (-1 while intact).
+        displacement: ``[n_cells, 3]``; rotation: ``[n_cells, 3]`` rotation vectors, at the end.
+        status: "max displacement", "force drop", "max steps", "interrupted" or "diverged: ...".
+        steps, dt, dt_limit, record_every, wall_time (s, without compile), compile_time (s).
+        scene: the scene run (wall gaps in d); zeta0: the unshifted run's delta_crit when the
+            requested scene had gaps in units of zeta0 (nan otherwise).
+    """
+
+    time: np.ndarray
+    top_displacement: np.ndarray
+    wall_normal_force: np.ndarray
+    wall_tangential_force: np.ndarray
+    wall_names: tuple
+    broken_count: np.ndarray
+    kinetic_energy: np.ndarray
+    elastic_energy: np.ndarray
+    dissipated_energy: np.ndarray
+    work: np.ndarray
+    solver_iterations: np.ndarray
+    solver_residual: np.ndarray
+    max_penetration: np.ndarray
+    fmax: float
+    delta_crit: float
+    bond_break_step: np.ndarray
+    bond_break_mode: np.ndarray
+    displacement: np.ndarray
+    rotation: np.ndarray
+    status: str
+    steps: int
+    dt: float
+    dt_limit: float
+    record_every: int
+    wall_time: float
+    compile_time: float
+    scene: object = None
+    params: object = None
+    state: object = None
+    zeta0: float = math.nan
+
+
+def rotation_vector(quat: np.ndarray) -> np.ndarray:
+    """``[n, 3]`` axis * angle of unit quaternions ``[n, 4]``."""
+    w, e = quat[:, 0], quat[:, 1:]
+    s = np.linalg.norm(e, axis=1)
+    angle = 2 * np.arctan2(s, w)
+    scale = np.where(s > 0, angle / np.where(s > 0, s, 1.0), 2.0)
+    return e * scale[:, None]

@@ -1,0 +1,93 @@
+"""Time series recorded every ``record_every`` steps (device side, pure and differentiable).
+
+Wall forces are the momentum the walls transfer to the grain over each record interval,
+divided by its duration: per-step impulses are spiky and not unique in the redundant rigid
+contact network, while their interval sums balance (docs/model.md section 6).
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+
+from . import vec
+from .bonds import bond_geometry, bond_stretch, elastic_energy
+from .solver import SOLUTION_NAME
+from .step import step, world_tensor
+
+__all__ = ["run_records", "kinetic_energy"]
+
+def kinetic_energy(model, state):
+    inertia = world_tensor(state.rotation, model.inertia)
+    lin = 0.5 * jnp.sum(model.mass * vec.dot(state.velocity, state.velocity))
+    w = state.angular_velocity
+    ang = 0.5 * jnp.sum(vec.dot(w, vec.matvec(inertia, w)))
+    return lin + ang
+
+
+def _record(scene, model, params, state, wall_impulse, iterations, residual, penetration, record_every):
+    n_comp = 3 if scene.bond_tangential else 1
+    frame, frame_change, _, delta = bond_geometry(model, state.displacement, state.rotation)
+    stretch = bond_stretch(model, frame, frame_change, delta, n_comp)
+    duration = record_every * model.dt
+    normal = vec.dot(wall_impulse, model.wall_normal)
+    tangential = wall_impulse - normal[:, None] * model.wall_normal
+    time = state.step * model.dt
+    broken = model.bond_mask & ~state.bond_intact
+    counts = jnp.stack([jnp.sum(broken & (state.bond_break_mode == m)) for m in range(3)])
+    return dict(
+        time=time,
+        top_displacement=params.velocity * time,
+        wall_normal_force=normal / duration,
+        wall_tangential_force=jnp.sqrt(vec.dot(tangential, tangential)) / duration,
+        broken_count=counts.astype(jnp.int32),
+        kinetic_energy=kinetic_energy(model, state),
+        elastic_energy=elastic_energy(model, params, stretch, state.bond_intact, n_comp,
+                                      state.bond_damage if scene.bond_breakage == "smooth" else None),
+        dissipated_energy=state.dissipated,
+        work=state.work,
+        solver_iterations=iterations / record_every,
+        solver_residual=residual,
+        max_penetration=penetration,
+    )
+
+
+@functools.partial(jax.jit, static_argnames=("scene", "n_records", "record_every", "remat"))
+def run_records(scene, model, params, state, n_records: int, record_every: int, remat: bool = False):
+    """``n_records`` records of ``record_every`` steps each; returns ``(state, records)`` with
+    every record field of leading size ``n_records``.
+
+    ``remat=True`` (for reverse mode) checkpoints each record, each step and each solver
+    iteration: the backward pass keeps the state at every record boundary and, while it
+    recomputes one record, at every step of it, and the solver's impulses at every iteration
+    of one step at a time: memory ~ (n_records + record_every) states + one step's iterates,
+    i.e. ~sqrt(steps) with record_every ~ sqrt(steps), for three extra forward passes. With
+    ``Solver(derivative="implicit")`` the recomputed record also keeps each step's contact
+    solution (memory + record_every impulses), and the steps' recomputation skips the solve.
+    """
+    n_walls = len(scene.walls)
+    dtype = state.velocity.dtype
+
+    def one_step(carry, _):
+        st, imp, iters, res, pen = carry
+        st, info = step(scene, model, params, st, remat)
+        return (st, imp + info.wall_impulse, iters + info.iterations,
+                jnp.maximum(res, info.residual), jnp.maximum(pen, info.penetration)), None
+
+    if remat:
+        # Keeping each step's contact solution (implicit derivative only: the unrolled one
+        # needs every iterate) spares the backward pass the solver's iterations, for one
+        # record's impulses of memory.
+        one_step = jax.checkpoint(one_step, policy=jax.checkpoint_policies.save_only_these_names(SOLUTION_NAME))
+
+    def one_record(st, _):
+        zero = jnp.zeros((), dtype)
+        init = (st, jnp.zeros((n_walls, 3), dtype), jnp.zeros((), jnp.int32), zero, zero)
+        (st, imp, iters, res, pen), _ = jax.lax.scan(one_step, init, None, length=record_every)
+        return st, _record(scene, model, params, st, imp, iters, res, pen, record_every)
+
+    if remat:
+        one_record = jax.checkpoint(one_record)
+    return jax.lax.scan(one_record, state, None, length=n_records)

@@ -1,0 +1,180 @@
+"""The HDF5 results store (h5py): one file, one group per finished member; layout in
+``docs/store.md``.
+
+Every write is atomic: the file is copied beside itself, the new members are added to the
+copy, and the copy replaces the file (``os.replace``). A process killed at any moment leaves
+either the old file or the new one, never a half-written member, and never loses a member
+already stored. (Appending in place would be cheaper, but HDF5 gives no guarantee for a file
+whose writer dies mid-write.) The cost, one file copy per write, is small next to a member's
+run (a member is ~0.1-1 MB).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import pathlib
+import shutil
+
+import numpy as np
+
+from .._params import Params
+from .._result import RECORD_FIELDS, Result
+from .._scene import Scene
+from .._version import __version__
+from ..grain.domain import Polytope
+from ..grain.fragments import fragments
+from ..grain.tessellation import tessellate
+from .serialise import atomic_write, params_to_dict, scene_from_dict, scene_to_dict
+
+__all__ = ["FORMAT", "FORMAT_VERSION", "write_members", "read_store", "StoredMember", "scene_to_dict",
+           "scene_from_dict", "atomic_write"]
+
+FORMAT = "jaxcrush-results"
+FORMAT_VERSION = 1
+_SCALARS = ("fmax", "delta_crit", "status", "steps", "dt", "dt_limit", "record_every", "wall_time",
+            "compile_time", "zeta0")
+# Scalars added within format version 1, with the value a file written before them means.
+_LATER_SCALARS = {"zeta0": np.nan}
+
+
+@dataclasses.dataclass
+class StoredMember:
+    """A member read back: its key, label, scene, params, the result's arrays and scalars,
+    the tessellation's seeds and domain planes, and its fragments.
+
+    Attributes:
+        series: record name -> ``[T, ...]`` array (``Result`` fields).
+        final: ``bond_break_step``, ``bond_break_mode`` ``[n_bonds]``; ``displacement``,
+            ``rotation`` ``[n_cells, 3]``.
+        scalars: ``fmax``, ``delta_crit``, ``status``, ``steps``, ``dt``, ... .
+        seeds ``[n_cells, 3]``, domain_normals ``[f, 3]``, domain_offsets ``[f]``.
+        fragment_label ``[n_cells]``, fragment_mass ``[n_fragments]``.
+    """
+
+    key: str
+    label: dict
+    scene: Scene
+    params: Params
+    wall_names: tuple
+    series: dict
+    final: dict
+    scalars: dict
+    seeds: np.ndarray
+    domain_normals: np.ndarray
+    domain_offsets: np.ndarray
+    fragment_label: np.ndarray
+    fragment_mass: np.ndarray
+
+    def as_result(self):
+        """The stored run as a ``Result`` (without the device state)."""
+        return Result(**self.series, **self.final, **self.scalars, wall_names=self.wall_names,
+                      scene=self.scene, params=self.params)
+
+    def tessellation(self):
+        """The member's tessellation, rebuilt from its seeds and domain (deterministic)."""
+        return tessellate(self.seeds, Polytope(self.domain_normals, self.domain_offsets))
+
+
+def write_members(path, entries, config: dict | None = None) -> None:
+    """Add finished members to the store at ``path`` (created if missing), atomically.
+
+    Args:
+        entries: ``(key, member, result)`` triples: ``member`` a ``Member`` (its tessellation
+            gives the seeds, domain and fragments), ``result`` its ``Result``.
+        config: the resolved configuration, stored as a JSON attribute when the file is made.
+    """
+    import h5py
+
+    path = pathlib.Path(path)
+    if path.exists():
+        read_store(path, members=False)  # refuse a foreign or corrupt file before touching it
+
+    def write(tmp):
+        if path.exists():
+            shutil.copyfile(path, tmp)
+        with h5py.File(tmp, "a") as f:
+            if "format" not in f.attrs:
+                f.attrs["format"] = FORMAT
+                f.attrs["format_version"] = FORMAT_VERSION
+                f.attrs["jaxcrush_version"] = __version__
+                f.attrs["config"] = json.dumps(config or {})
+                f.create_group("members")
+            for key, member, result in entries:
+                if key in f["members"]:
+                    raise ValueError(f"{path}: member {key!r} is already stored")
+                _write_member(f["members"].create_group(key), member, result)
+
+    atomic_write(path, write)
+
+
+def _write_member(g, member, result) -> None:
+    tess = member.tessellation
+    g.attrs["label"] = json.dumps(member.label)
+    g.attrs["scene"] = json.dumps(scene_to_dict(result.scene))
+    g.attrs["params"] = json.dumps(params_to_dict(result.params))
+    g.attrs["wall_names"] = json.dumps(list(result.wall_names))
+    for name in _SCALARS:
+        g.attrs[name] = getattr(result, name)
+    series = g.create_group("series")
+    for name in RECORD_FIELDS:
+        series.create_dataset(name, data=getattr(result, name))
+    final = g.create_group("final")
+    for name in ("bond_break_step", "bond_break_mode", "displacement", "rotation"):
+        final.create_dataset(name, data=getattr(result, name))
+    grain = g.create_group("tessellation")
+    grain.create_dataset("seeds", data=tess.seeds)
+    grain.create_dataset("domain_normals", data=tess.domain.normals)
+    grain.create_dataset("domain_offsets", data=tess.domain.offsets)
+    frags = fragments(tess, result.bond_break_step < 0)
+    g.create_dataset("fragment_label", data=frags.label)
+    g.create_dataset("fragment_mass", data=frags.mass)
+
+
+def read_store(path, members: bool = True):
+    """``(attributes, {key: StoredMember})`` of the store at ``path``; a clear ``ValueError``
+    for a missing, foreign, corrupt or newer-format file. ``members=False`` checks the file
+    and returns only the attributes and the stored keys."""
+    import h5py
+
+    path = pathlib.Path(path)
+    if not path.exists():
+        raise ValueError(f"{path}: no such results file")
+    try:
+        with h5py.File(path, "r") as f:
+            attrs = dict(f.attrs)
+            if attrs.get("format") != FORMAT:
+                raise ValueError(f"{path}: not a jaxcrush results file (no format attribute {FORMAT!r})")
+            version = int(attrs.get("format_version", -1))
+            if version != FORMAT_VERSION:
+                raise ValueError(f"{path}: results format version {version}, written by jaxcrush "
+                                 f"{attrs.get('jaxcrush_version')}; this jaxcrush reads version "
+                                 f"{FORMAT_VERSION}")
+            attrs["config"] = json.loads(attrs["config"])
+            keys = sorted(f["members"])
+            if not members:
+                return attrs, keys
+            return attrs, {k: _read_member(k, f["members"][k]) for k in keys}
+    except (OSError, KeyError, json.JSONDecodeError) as err:
+        raise ValueError(f"{path}: unreadable or corrupt results file ({type(err).__name__}: {err})") from None
+
+
+def _read_member(key, g) -> StoredMember:
+    scalars = {k: g.attrs[k] if k in g.attrs or k not in _LATER_SCALARS else _LATER_SCALARS[k] for k in _SCALARS}
+    scalars["status"] = str(scalars["status"])
+    return StoredMember(
+        key=key,
+        label=json.loads(g.attrs["label"]),
+        scene=scene_from_dict(json.loads(g.attrs["scene"])),
+        params=Params(**{k: (np.asarray(v) if isinstance(v, list) else v)
+                         for k, v in json.loads(g.attrs["params"]).items()}),
+        wall_names=tuple(json.loads(g.attrs["wall_names"])),
+        series={k: g["series"][k][()] for k in g["series"]},
+        final={k: g["final"][k][()] for k in g["final"]},
+        scalars=scalars,
+        seeds=g["tessellation/seeds"][()],
+        domain_normals=g["tessellation/domain_normals"][()],
+        domain_offsets=g["tessellation/domain_offsets"][()],
+        fragment_label=g["fragment_label"][()],
+        fragment_mass=g["fragment_mass"][()],
+    )

@@ -1,0 +1,99 @@
+"""Preparing a run (host side): validate the inputs, build the host model with its time step,
+move it to the device."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .._params import Params
+from ..dynamics.contacts import point_compliance
+from .build import build_model, to_device
+from .stability import jacobi_lambda_max, stability_limit
+
+__all__ = ["prepare", "prepare_host", "host_model", "choose_dt", "with_time_step", "cast_params",
+           "check_dt_safety", "check_loading", "steps_per_record", "DT_SAFETY"]
+
+DT_SAFETY = 0.9  # the default time step, as a fraction of the explicit stability limit
+
+
+def prepare(tessellation, scene, params=None, *, dt=None, dt_safety: float = DT_SAFETY, force_dt: bool = False):
+    """Validate and build everything a run needs: ``(model, params, dt_info)``, the model on
+    the device in the scene's dtype (see ``prepare_host``)."""
+    host, params, info = prepare_host(tessellation, scene, params, dt=dt, dt_safety=dt_safety, force_dt=force_dt)
+    return to_device(host, jnp.dtype(scene.dtype)), params, info
+
+
+def prepare_host(tessellation, scene, params=None, *, dt=None, dt_safety: float = DT_SAFETY, force_dt: bool = False):
+    """Validate and build the host (numpy) model with ``dt`` (default ``dt_safety`` times the
+    stability limit) and the Jacobi step set: ``(model, params, dt_info)``. A ``dt`` above the
+    limit is refused unless ``force_dt``.
+    """
+    check_dt_safety(dt_safety)
+    host, params, info = host_model(tessellation, scene, params)
+    dt = choose_dt(dt, dt_safety, info["dt_limit"], force_dt)
+    host, info = with_time_step(host, scene, params, info, dt)
+    return host, params, info
+
+
+def check_dt_safety(dt_safety) -> None:
+    if not (0 < dt_safety <= 1):
+        raise ValueError(f"dt_safety must lie in (0, 1], got {dt_safety!r}")
+
+
+def host_model(tessellation, scene, params=None):
+    """Validate and build the host model, before a time step is chosen: ``(model, params,
+    info)``, ``info`` with the explicit stability limit ``dt_limit``."""
+    params = Params.for_case(scene.case) if params is None else params
+    params.check(scene)
+    host = build_model(tessellation, scene)
+    implicit = scene.bond_damping == "implicit"
+    info = stability_limit(host, params, scene.bond_tangential, scene.bond_forces == "energy", implicit)
+    return host, params, info
+
+
+def choose_dt(dt, dt_safety: float, limit: float, force_dt: bool = False) -> float:
+    """``dt``, or ``dt_safety * limit`` when None; a ``dt`` above ``limit`` is refused unless
+    ``force_dt``."""
+    if dt is None:
+        return dt_safety * limit
+    if not (np.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt must be a finite number > 0, got {dt!r}")
+    if dt > limit and not force_dt:
+        raise ValueError(
+            f"dt={dt:.4g} is above the explicit stability limit {limit:.4g} (by a factor "
+            f"{dt / limit:.3g}); use dt <= {limit:.4g} or pass force_dt=True"
+        )
+    return float(dt)
+
+
+def with_time_step(host, scene, params, info, dt: float):
+    """``host`` (from ``host_model``) with the time step ``dt`` and the Jacobi step that
+    goes with it set, and ``info`` with ``dt`` and ``jacobi_lambda_max`` added."""
+    implicit = scene.bond_damping == "implicit"
+    dashpots = dict(params=params, tangential=scene.bond_tangential, dt=dt) if implicit else None
+    compliance = None
+    if scene.contact_stiffness is not None:
+        compliance = point_compliance(scene, float(params.k_n), host.bond_area, host.bond_length,
+                                      host.face_mask.sum(axis=1), dt)
+    lam = jacobi_lambda_max(host, scene.cell_friction, scene.wall_friction, dashpots, compliance)
+    host = host.replace(dt=np.asarray(dt), jacobi_step=np.asarray(scene.solver.relaxation / lam))
+    return host, {**info, "dt": float(dt), "jacobi_lambda_max": lam}
+
+
+def cast_params(params, dtype):
+    return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), params)
+
+
+def check_loading(scene) -> int:
+    """The index of the scene's loading (first moving) wall; refuses a scene without one."""
+    for i, wall in enumerate(scene.walls):
+        if wall.moving:
+            return i
+    raise ValueError("simulate needs a moving wall to load the grain; the scene has none")
+
+
+def steps_per_record(record_interval: float, velocity: float, dt: float) -> int:
+    """Steps between records: the loading wall travels ``record_interval`` (at least 1 step)."""
+    return max(1, int(round(record_interval / (velocity * dt))))

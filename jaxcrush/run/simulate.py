@@ -1,0 +1,200 @@
+"""One run (host loop): step jitted chunks of records, check the stop criteria between them,
+checkpoint, and assemble the ``Result``; the two-pass zeta0 logic of gap-shifted scenes."""
+
+from __future__ import annotations
+
+import dataclasses
+import time as _time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .._result import RECORD_FIELDS, Result, RunControl, rotation_vector
+from ..dynamics.scan import run_records
+from ..dynamics.state import BAD_NAMES, initial_state
+from ..model.prepare import DT_SAFETY, cast_params, check_loading, prepare, steps_per_record
+from .checkpoint import beside, fingerprint, load_checkpoint, save_checkpoint
+
+__all__ = ["simulate", "RunTracker", "zeta0_of"]
+
+
+def zeta0_of(base: Result) -> float:
+    """zeta0 from the run of an unshifted scene: its delta_crit, once its loading force has
+    passed the peak (fallen 1 % below it); otherwise a ValueError naming what ended the run."""
+    force = base.wall_normal_force[:, check_loading(base.scene)]
+    peak = int(np.argmax(force)) if len(force) else 0
+    if not (base.fmax > 0 and peak < len(force) - 1 and force[-1] < 0.99 * force[peak]):
+        raise ValueError(f"zeta0: the unshifted run ended ({base.status!r}, top displacement "
+                         f"{base.top_displacement[-1] if len(force) else 0:.3g} d) before its force passed a peak; "
+                         "raise max_displacement or max_steps")
+    return float(base.delta_crit)
+
+
+def simulate(tessellation, scene, params=None, *, dt=None, dt_safety: float = DT_SAFETY, force_dt: bool = False,
+             max_displacement: float = RunControl.max_displacement,
+             stop_after_peak: float | None = RunControl.stop_after_peak,
+             record_interval: float = RunControl.record_interval,
+             records_per_chunk: int = RunControl.records_per_chunk, max_steps: int | None = None,
+             progress: bool = True, checkpoint=None, checkpoint_every: int = 10) -> Result:
+    """Run one loading test of ``tessellation`` under ``scene`` until a stop criterion.
+
+    Ctrl-C (``KeyboardInterrupt``) between or during chunks ends the run cleanly: the result
+    of the chunks done, with status "interrupted" (and a checkpoint, if enabled). A scene with
+    wall gaps in units of zeta0 first runs ``scene.unshifted()`` (same arguments; with a
+    checkpoint ``run.h5``, its own ``run.unshifted.h5`` beside it); its delta_crit is
+    ``result.zeta0``.
+
+    Args:
+        params: physical parameters (default: ``Params.for_case(scene.case)``).
+        dt: time step (default ``dt_safety`` x the stability limit; above the limit refused
+            unless ``force_dt``).
+        max_displacement, stop_after_peak, record_interval, records_per_chunk, max_steps:
+            when to record and stop (``RunControl``, which holds their defaults).
+        progress: show a progress bar.
+        checkpoint: a file path: the state and records are saved there every
+            ``checkpoint_every`` chunks, on Ctrl-C and at the end, and a run whose checkpoint
+            exists resumes from it (to the result of an uninterrupted run; a finished run's
+            checkpoint gives its result back without stepping). The file is left in place.
+    """
+    control = RunControl(max_displacement, stop_after_peak, record_interval, records_per_chunk, max_steps)
+    if not (isinstance(checkpoint_every, int) and checkpoint_every >= 1):
+        raise ValueError(f"checkpoint_every must be an integer >= 1, got {checkpoint_every!r}")
+    loading = check_loading(scene)
+    if scene.gaps_in_zeta0:
+        same = dict(dt=dt, dt_safety=dt_safety, force_dt=force_dt, progress=progress,
+                    **dataclasses.asdict(control))
+        # The first run is checkpointed too: in a long study it is half the work.
+        first = None if checkpoint is None else beside(checkpoint, "unshifted")
+        zeta0 = zeta0_of(simulate(tessellation, scene.unshifted(), params, **same, checkpoint=first,
+                                  checkpoint_every=checkpoint_every))
+        result = simulate(tessellation, scene.with_zeta0(zeta0), params, **same, checkpoint=checkpoint,
+                          checkpoint_every=checkpoint_every)
+        return dataclasses.replace(result, zeta0=zeta0)
+    model, params, info = prepare(tessellation, scene, params, dt=dt, dt_safety=dt_safety, force_dt=force_dt)
+    dev_params = cast_params(params, jnp.dtype(scene.dtype))
+    record_every = steps_per_record(record_interval, float(params.velocity), info["dt"])
+    state = initial_state(model, scene)
+
+    t0 = _time.perf_counter()
+    chunk = run_records.lower(scene, model, dev_params, state, records_per_chunk, record_every).compile()
+    compile_time = _time.perf_counter() - t0
+
+    run = RunTracker(loading, control)
+    key = None
+    if checkpoint is not None:
+        key = fingerprint(tessellation, scene, params, info["dt"], record_every, records_per_chunk)
+        saved = load_checkpoint(checkpoint, key, state)
+        if saved is not None:
+            state, records = saved
+            run.update(records, int(state.step), int(state.bad_step), int(state.bad_quantity))
+    bar = _progress(progress, max_displacement)
+    t0 = _time.perf_counter()
+    try:
+        while run.status is None:
+            new_state, rec = chunk(model, dev_params, state)
+            rec = jax.device_get(rec)
+            state = new_state
+            run.update(rec, int(state.step), int(state.bad_step), int(state.bad_quantity))
+            if key is not None and (run.status is not None or len(run.chunks) % checkpoint_every == 0):
+                save_checkpoint(checkpoint, key, jax.device_get(state), run.chunks)
+            if bar is not None:
+                bar.update(min(run.top, max_displacement) - bar.n)
+    except KeyboardInterrupt:
+        if not run.chunks:
+            raise
+        run.status = "interrupted"
+        if key is not None and run.chunks:
+            save_checkpoint(checkpoint, key, jax.device_get(state), run.chunks)
+    wall_time = _time.perf_counter() - t0
+    if bar is not None:
+        bar.close()
+    return run.result(tessellation, scene, params, jax.device_get(state), info, record_every,
+                      wall_time, compile_time)
+
+
+class RunTracker:
+    """Host-side bookkeeping of one run between chunks: its records and its stop criterion.
+
+    ``status`` stays None while the run goes on; ``update`` sets it to "force drop",
+    "max displacement", "max steps" or "diverged: ..." once a criterion is met.
+    """
+
+    def __init__(self, loading: int, control: RunControl):
+        self.loading = loading
+        self.max_displacement = control.max_displacement
+        self.stop_after_peak = control.stop_after_peak
+        self.max_steps = control.max_steps
+        self.chunks: list[dict] = []
+        self.status: str | None = None
+        self.stop: int | None = None
+        self.top = 0.0
+
+    def update(self, rec: dict, steps: int, bad_step: int, bad_quantity: int) -> None:
+        """Take one chunk's records (host arrays) and the state's step counters."""
+        self.chunks.append(rec)
+        self.top = float(rec["top_displacement"][-1])
+        if bad_step >= 0:
+            self.status = f"diverged: {BAD_NAMES[bad_quantity]} not finite at step {bad_step}"
+            return
+        force = np.concatenate([c["wall_normal_force"][:, self.loading] for c in self.chunks])
+        broken = np.concatenate([c["broken_count"].sum(axis=1) for c in self.chunks])
+        self.stop = _stop_index(force, broken, self.stop_after_peak)
+        if self.stop is not None:
+            self.status = "force drop"
+        elif self.top >= self.max_displacement:
+            self.status = "max displacement"
+        elif self.max_steps is not None and steps >= self.max_steps:
+            self.status = "max steps"
+
+    def result(self, tessellation, scene, params, final, info, record_every, wall_time, compile_time) -> Result:
+        """The ``Result`` from the records and the final (host) state ``final``, which may be
+        padded beyond the tessellation's cells and bonds."""
+        records = {k: np.concatenate([c[k] for c in self.chunks]) for k in RECORD_FIELDS}
+        if self.status == "force drop":
+            records = {k: v[:self.stop + 1] for k, v in records.items()}
+        elif self.status == "max displacement":
+            keep = int(np.searchsorted(records["top_displacement"], self.max_displacement * (1 - 1e-9))) + 1
+            records = {k: v[:keep] for k, v in records.items()}
+        force = records["wall_normal_force"][:, self.loading]
+        peak = int(np.nanargmax(force)) if np.any(np.isfinite(force)) else 0
+        n_cells, n_bonds = tessellation.n_cells, tessellation.n_faces
+        return Result(
+            **records,
+            wall_names=scene.wall_names,
+            fmax=float(force[peak]),
+            delta_crit=float(records["top_displacement"][peak]),
+            bond_break_step=np.asarray(final.bond_break_step)[:n_bonds],
+            bond_break_mode=np.asarray(final.bond_break_mode)[:n_bonds],
+            displacement=np.asarray(final.displacement, dtype=float)[:n_cells],
+            rotation=rotation_vector(np.asarray(final.rotation, dtype=float)[:n_cells]),
+            status=self.status,
+            steps=int(final.step),
+            dt=info["dt"],
+            dt_limit=info["dt_limit"],
+            record_every=record_every,
+            wall_time=wall_time,
+            compile_time=compile_time,
+            scene=scene,
+            params=params,
+            state=final,
+        )
+
+
+def _stop_index(force, broken, fraction):
+    """The first record where bonds have broken and the force is below ``fraction`` of the
+    peak so far, after that peak (None if there is none)."""
+    if fraction is None or len(force) == 0:
+        return None
+    peak_so_far = np.maximum.accumulate(force)
+    hit = np.flatnonzero((broken > 0) & (force < fraction * peak_so_far) & (peak_so_far > 0))
+    return int(hit[0]) if len(hit) else None
+
+
+def _progress(enabled, total):
+    if not enabled:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="d", unit_scale=False, desc="top wall travel",
+                bar_format="{l_bar}{bar}| {n:.2e}/{total:.2e} d [{elapsed}<{remaining}]")

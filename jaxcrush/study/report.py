@@ -1,0 +1,156 @@
+"""The reproduction report: the paper's figures (PNG) and ``report.md`` from a ``Study``."""
+
+from __future__ import annotations
+
+import math
+import pathlib
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from .._version import __version__  # noqa: E402
+from .claims import evaluate_claims  # noqa: E402
+
+__all__ = ["write_report", "FIGURES"]
+
+FIGURES = ("mech.png", "mech2.png", "mech3.png", "pipi.png", "patterns_4pts.png", "forces_4points_cent.png")
+
+
+def _save(fig, path):
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _mech(study, path):
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    twin = ax.twinx()
+    for case, color in (("A", "tab:red"), ("B", "tab:blue")):
+        for r in study.select(kind="alpha", case=case, alpha=0.0)[:1]:
+            ax.plot(r.top_displacement, r.wall_normal_force[:, 0], color=color, label=f"case {case}: force")
+            twin.plot(r.top_displacement, r.broken, "--", color=color, lw=1, label=f"case {case}: broken")
+    ax.set_xlabel("top-wall displacement / d")
+    ax.set_ylabel("top force / (k* d^2)")
+    twin.set_ylabel("broken bonds")
+    ax.legend(loc="upper left", fontsize=8)
+    twin.legend(loc="lower right", fontsize=8)
+    ax.set_title(f"diametral test, N = {study.cells}")
+    _save(fig, path)
+
+
+def _errorbar(ax, x, groups, key, **kw):
+    mean = [np.mean([getattr(r, key) for r in g]) if g else np.nan for g in groups]
+    std = [np.std([getattr(r, key) for r in g]) if g else np.nan for g in groups]
+    ax.errorbar(x, mean, yerr=std, capsize=3, **kw)
+
+
+def _mech2(study, path):
+    fig, axes = plt.subplots(1, 2, figsize=(8, 3.4))
+    runs = study.size_sweep()
+    sizes = sorted({r.n_cells for r in runs})
+    groups = [[r for r in runs if r.n_cells == n] for n in sizes]
+    for ax, key in zip(axes, ("fmax", "delta_crit")):
+        if sizes:
+            _errorbar(ax, sizes, groups, key, marker="o")
+        ax.set_xlabel("N")
+        ax.set_ylabel(key)
+        ax.set_xscale("log")
+    axes[0].set_title("size sweep (alpha = 0, case A)" if len(sizes) > 1 else "no size sweep run (--sizes)")
+    _save(fig, path)
+
+
+def _mech3(study, path):
+    fig, axes = plt.subplots(1, 2, figsize=(8, 3.4))
+    alphas = sorted({r.alpha for r in study.runs if r.kind == "alpha"})
+    for case, style in (("A", dict(marker="^", color="tab:red")), ("B", dict(marker="o", color="tab:blue"))):
+        groups = [study.select(kind="alpha", case=case, alpha=a) for a in alphas]
+        for ax, key in zip(axes, ("fmax", "delta_crit")):
+            _errorbar(ax, np.degrees(alphas), groups, key, label=f"case {case}", **style)
+    for ax, key in zip(axes, ("Fmax", "delta_crit")):
+        ax.set_xlabel("alpha / deg")
+        ax.set_ylabel(key)
+        ax.legend(fontsize=8)
+    _save(fig, path)
+
+
+def _pipi(study, path):
+    wanted = [0.0, math.pi / 6, math.pi / 3]
+    alphas = sorted({r.alpha for r in study.runs if r.kind == "alpha"})
+    chosen = [min(alphas, key=lambda a: abs(a - w)) for w in wanted] if alphas else []
+    fig, axes = plt.subplots(2, max(len(chosen), 1), figsize=(3.2 * max(len(chosen), 1), 6.2), squeeze=False)
+    for k, a in enumerate(chosen):
+        runs = study.select(kind="alpha", case="A", alpha=a)
+        if not runs:
+            continue
+        r = runs[0]
+        sc = axes[0, k].scatter(*r.centroid_xy.T, c=r.horizontal_displacement, s=6, cmap="coolwarm")
+        fig.colorbar(sc, ax=axes[0, k], shrink=0.7)
+        axes[0, k].set_title(f"alpha = {math.degrees(a):.0f} deg: u_x")
+        axes[1, k].scatter(*r.peak_broken_xy.T, s=4, c="k")
+        axes[1, k].set_title(f"broken by the peak ({r.pattern})")
+        for ax in axes[:, k]:
+            ax.set_aspect("equal")
+            ax.set_xlim(-0.52, 0.52)
+            ax.set_ylim(-0.52, 0.52)
+    _save(fig, path)
+
+
+def _four(study, path_patterns, path_forces):
+    runs = sorted(study.select(kind="four", replicate=0), key=lambda r: r.shift)
+    fig, axes = plt.subplots(1, max(len(runs), 1), figsize=(3.2 * max(len(runs), 1), 3.4), squeeze=False)
+    for ax, r in zip(axes[0], runs):
+        ax.scatter(*r.peak_broken_xy.T, s=4, c="k")
+        ax.set_title(f"shift {r.shift:g} zeta0: {r.pattern}", fontsize=9)
+        ax.set_aspect("equal")
+        ax.set_xlim(-0.52, 0.52)
+        ax.set_ylim(-0.52, 0.52)
+    _save(fig, path_patterns)
+    fig, axes = plt.subplots(1, max(len(runs), 1), figsize=(3.6 * max(len(runs), 1), 3.4), squeeze=False)
+    for ax, r in zip(axes[0], runs):
+        for i, name in enumerate(r.wall_names):
+            ax.plot(r.top_displacement, r.wall_normal_force[:, i], label=name)
+        twin = ax.twinx()
+        twin.plot(r.top_displacement, r.broken, "k--", lw=1)
+        ax.set_title(f"shift {r.shift:g} zeta0", fontsize=9)
+        ax.set_xlabel("top displacement / d")
+        ax.legend(fontsize=7)
+    _save(fig, path_forces)
+
+
+def write_report(study, out) -> pathlib.Path:
+    """Write ``study.npz`` (``Study.save``: the report can be redrawn from it), the figures and
+    ``report.md`` into ``out``; returns the report's path."""
+    out = pathlib.Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    study.save(out / "study.npz")
+    _mech(study, out / "mech.png")
+    _mech2(study, out / "mech2.png")
+    _mech3(study, out / "mech3.png")
+    _pipi(study, out / "pipi.png")
+    _four(study, out / "patterns_4pts.png", out / "forces_4points_cent.png")
+    claims = evaluate_claims(study)
+
+    lines = [
+        "# Reproduction report", "",
+        f"jaxcrush {__version__}; {study.cells} cells, {study.replicates} replicate(s), alphas "
+        f"{np.round(np.degrees(study.alphas), 1).tolist()} deg, sizes {list(study.sizes)}; "
+        f"{len(study.runs)} runs in {study.wall_time:.0f} s.",
+        f"Command: `{study.command}`" if study.command else "", "",
+        "| # | claim of the paper | evidence | verdict |", "|---|---|---|---|",
+    ]
+    lines += [f"| {n} | {text} | {evidence} | **{verdict}** |" for n, text, evidence, verdict in claims]
+    lines += ["", "## Runs", "", "| kind | case | alpha deg | shift / zeta0 | N | replicate | Fmax | delta_crit "
+              "| pattern | percolation / delta_crit | run s |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in study.runs:
+        lines.append(f"| {r.kind} | {r.case} | {math.degrees(r.alpha):.1f} | {r.shift:g} | {r.n_cells} | "
+                     f"{r.replicate} | {r.fmax:.4g} | {r.delta_crit:.3g} | {r.pattern} | "
+                     f"{r.percolation / r.delta_crit:.2f} | {r.wall_time:.0f} |")
+    lines += ["", "Figures: " + ", ".join(f"`{f}`" for f in FIGURES), ""]
+    path = out / "report.md"
+    tmp = path.with_suffix(".md.tmp")
+    tmp.write_text("\n".join(lines))
+    tmp.replace(path)
+    return path

@@ -1,0 +1,228 @@
+"""The paper's numerical study (host-side driver): every scene it runs, summarised per run.
+
+``run_study`` runs, for each replicate tessellation: the alpha sweep (2 contacts at alpha = 0,
+3 contacts above) for cases A and B, the size sweep at alpha = 0 (case A), and the 4-contact
+runs (case A): all walls touching, then the laterals shifted by zeta0 (the top displacement
+at the unshifted peak) and by 0.1 zeta0, all as ensembles. Each run is reduced to a
+``RunSummary`` on the host; its Fmax and delta_crit are those of the first peak
+(``first_peak``; zeta0 too, where ``Scene(gap_unit="zeta0")`` takes the global maximum of the
+run, which ends at the first force drop by default).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import pathlib
+import time
+import zipfile
+
+import numpy as np
+
+from .._result import FIRST_PEAK_DROP
+from .._scene import Scene
+from ..grain.tessellation import tessellate_cylinder
+from ..run.ensemble import Member, simulate_ensemble
+from .analysis import broken_before, classify_pattern, damage_zone_width, percolation
+
+__all__ = ["PAPER_ALPHAS", "RunSummary", "Study", "run_study"]
+
+PAPER_ALPHAS = tuple(k * math.pi / 18 for k in range(7))  # 0 to pi/3 in steps of pi/18
+
+
+@dataclasses.dataclass
+class RunSummary:
+    """One run, reduced. ``kind``: "alpha", "size" or "four" (4 contacts, ``shift`` in units
+    of zeta0). Curves: ``top_displacement [T]``, ``wall_normal_force [T, n_walls]`` (columns
+    ``wall_names``), ``broken [T]``. Crack: ``pattern``, ``percolation`` (top displacement, d;
+    nan if none), ``damage_width`` (d), ``first_break`` (top displacement of the first break),
+    ``first_break_xy [m, 2]`` (centroids of the faces broken in the first record with breaks),
+    ``peak_broken_xy [m, 2]`` (faces broken by the peak)."""
+
+    kind: str
+    case: str
+    alpha: float
+    n_cells: int
+    replicate: int
+    shift: float
+    fmax: float
+    delta_crit: float
+    n_bonds: int
+    status: str
+    wall_names: tuple
+    top_displacement: np.ndarray
+    wall_normal_force: np.ndarray
+    broken: np.ndarray
+    pattern: str
+    percolation: float
+    damage_width: float
+    first_break: float
+    first_break_xy: np.ndarray
+    peak_broken_xy: np.ndarray
+    horizontal_displacement: np.ndarray  # [n_cells] final x displacement (figure "pipi")
+    centroid_xy: np.ndarray  # [n_cells, 2]
+    wall_time: float
+
+
+@dataclasses.dataclass
+class Study:
+    """All runs of ``run_study`` and how it was called."""
+
+    cells: int
+    replicates: int
+    alphas: tuple
+    sizes: tuple
+    runs: list
+    wall_time: float
+    command: str = ""  # the command line that ran it, if any (shown in the report)
+
+    def select(self, **match) -> list:
+        return [r for r in self.runs if all(getattr(r, k) == v for k, v in match.items())]
+
+    def size_sweep(self) -> list:
+        """The size sweep's runs with, at the study's own N, its diametral case-A runs (the same
+        grains and scene a size run at that N would have)."""
+        return self.select(kind="size") + self.select(kind="alpha", case="A", alpha=0.0)
+
+    def save(self, path) -> None:
+        """Write the study to ``path`` (.npz, no pickles), atomically; ``Study.load`` reads it."""
+        meta = {k: getattr(self, k) for k in ("cells", "replicates", "alphas", "sizes", "wall_time", "command")}
+        arrays = {"meta": np.array(json.dumps(meta))}
+        for i, run in enumerate(self.runs):
+            for field in dataclasses.fields(RunSummary):
+                value = getattr(run, field.name)
+                arrays[f"{i}/{field.name}"] = np.asarray(list(value) if field.name == "wall_names" else value)
+        path = pathlib.Path(path)
+        tmp = path.with_name(path.name + ".tmp")
+        with open(tmp, "wb") as f:
+            np.savez_compressed(f, **arrays)
+        os.replace(tmp, path)
+
+    @classmethod
+    def load(cls, path) -> "Study":
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                meta = json.loads(str(data["meta"]))
+                count = len({k.split("/")[0] for k in data.files if k != "meta"})
+                runs = [RunSummary(**{f.name: _restore(f.name, data[f"{i}/{f.name}"])
+                                      for f in dataclasses.fields(RunSummary)}) for i in range(count)]
+        except (OSError, EOFError, KeyError, ValueError, TypeError, zipfile.BadZipFile) as err:
+            raise ValueError(f"{path} is not a study written by Study.save ({err})") from None
+        return cls(cells=meta["cells"], replicates=meta["replicates"], alphas=tuple(meta["alphas"]),
+                   sizes=tuple(meta["sizes"]), runs=runs, wall_time=meta["wall_time"], command=meta["command"])
+
+
+def _restore(name, array):
+    if name == "wall_names":
+        return tuple(str(x) for x in array)
+    if array.ndim:
+        return array
+    return array.item()
+
+
+def first_peak(force: np.ndarray, broken: np.ndarray, drop: float = FIRST_PEAK_DROP) -> int:
+    """Index of the first peak of ``force [T]``: the running maximum at the first record where,
+    with bonds broken (``broken [T]`` > 0; the start-up transient does not count), the force
+    falls below ``drop`` times it (the global maximum if it never does). After the grain has
+    split, fragments wedged between frictional walls can carry more than the intact grain
+    did; the paper's Fmax is the peak of crack initiation."""
+    running = np.maximum.accumulate(force)
+    fall = np.flatnonzero((force < drop * running) & (broken > 0))
+    end = fall[0] if len(fall) else len(force)
+    return int(np.argmax(force[:end]))
+
+
+def summarise(tess, res, kind, case, alpha, replicate, shift=0.0) -> RunSummary:
+    loading = res.wall_names.index("top")
+    force = res.wall_normal_force[:, loading]
+    broken_total = res.broken_count.sum(axis=1)
+    peak = first_peak(force, broken_total)
+    at_peak = broken_before(res.bond_break_step, (peak + 1) * res.record_every)
+    final = res.bond_break_step >= 0
+    first = int(np.argmax(broken_total > 0)) if broken_total.any() else None
+    if first is not None:
+        first_faces = broken_before(res.bond_break_step, (first + 1) * res.record_every)
+        first_xy = tess.face_centroid[first_faces][:, :2]
+    else:
+        first_xy = np.zeros((0, 2))
+    _, perc = percolation(tess, res.bond_break_step, res.record_every, res.top_displacement)
+    return RunSummary(
+        kind=kind, case=case, alpha=alpha, n_cells=tess.n_cells, replicate=replicate, shift=shift,
+        fmax=float(force[peak]), delta_crit=float(res.top_displacement[peak]), n_bonds=tess.n_faces,
+        status=res.status,
+        wall_names=res.wall_names, top_displacement=res.top_displacement,
+        wall_normal_force=res.wall_normal_force, broken=broken_total,
+        pattern=classify_pattern(tess, final, _scene_alpha(kind, alpha)),
+        percolation=perc, damage_width=damage_zone_width(tess, final),
+        first_break=float(res.top_displacement[first]) if first is not None else float("nan"),
+        first_break_xy=first_xy, peak_broken_xy=tess.face_centroid[at_peak][:, :2],
+        horizontal_displacement=res.displacement[:, 0], centroid_xy=tess.centroid[:, :2],
+        wall_time=res.wall_time,
+    )
+
+
+def _scene_alpha(kind, alpha):
+    return None if (kind != "four" and alpha == 0) else alpha
+
+
+def run_study(cells: int, replicates: int, alphas=PAPER_ALPHAS, sizes=(), four_alpha=math.pi / 4,
+              cases=("A", "B"), log=print, batch_size: int | None = None, **run_control) -> Study:
+    """Run the study; ``sizes`` adds the size sweep (alpha = 0, case A) at those N.
+
+    Every run is a member of ``simulate_ensemble`` (``batch_size`` members vmapped together,
+    default one per device, sharded over the devices), in two passes: first the alpha sweep,
+    the unshifted 4-contact runs and the size sweep, then the shifted 4-contact runs, whose
+    zeta0 is the first peak of their grain's unshifted run. ``run_control``: the run control
+    of ``simulate_ensemble`` (``max_displacement``, ``dt_safety``, ``processes``, ...).
+    """
+    if not (isinstance(cells, int) and cells >= 20):
+        raise ValueError(f"cells must be an integer >= 20, got {cells!r}")
+    if not (isinstance(replicates, int) and replicates >= 1):
+        raise ValueError(f"replicates must be an integer >= 1, got {replicates!r}")
+    alphas = tuple(float(a) for a in alphas)
+    bad = [a for a in alphas if not (0 <= a < math.pi / 2)]
+    if bad or not alphas:
+        raise ValueError(f"alphas must be a non-empty list in [0, pi/2) radians, got {list(alphas)}")
+    for n in sizes:
+        if not (isinstance(n, int) and n >= 20):
+            raise ValueError(f"sizes must be integers >= 20, got {list(sizes)}")
+    if not (batch_size is None or (isinstance(batch_size, int) and batch_size >= 1)):
+        raise ValueError(f"batch_size must be None or an integer >= 1, got {batch_size!r}")
+    # Run on until the force has all but vanished: the crack percolates after the peak.
+    control = dict(progress=False, stop_after_peak=0.05, batch_size=batch_size, **run_control)
+    t0 = time.perf_counter()
+
+    def run(members):
+        """``members``: ``(tessellation, scene, (kind, case, alpha, replicate, shift))``."""
+        out = [None] * len(members)
+
+        def done(i, res):
+            tess, _, (kind, case, alpha, rep, shift) = members[i]
+            out[i] = summary = summarise(tess, res, kind, case, alpha, rep, shift)
+            log(f"  {kind:5s} case {case} alpha {math.degrees(alpha):5.1f} deg N={tess.n_cells} rep {rep}"
+                f"{f' shift {shift:g} zeta0' if kind == 'four' else ''}: Fmax {summary.fmax:.4g}, delta_crit "
+                f"{summary.delta_crit:.3g}, {summary.pattern}, {res.wall_time:.0f} s")
+
+        simulate_ensemble([Member(t, s, label=dict(zip(("kind", "case", "alpha", "replicate", "shift"), tag)))
+                           for t, s, tag in members], on_result=done, **control)
+        return out
+
+    grains = [tessellate_cylinder(cells, seed=rep) for rep in range(replicates)]
+    first = []
+    for rep, tess in enumerate(grains):
+        for case in cases:
+            for alpha in alphas:
+                scene = Scene.diametral(case) if alpha == 0 else Scene.three_contacts(alpha, case)
+                first.append((tess, scene, ("alpha", case, alpha, rep, 0.0)))
+        first.append((tess, Scene.four_contacts(four_alpha, "A"), ("four", "A", four_alpha, rep, 0.0)))
+        # At the study's own N the alpha sweep's diametral case-A run is the size run.
+        first += [(tessellate_cylinder(n, seed=rep), Scene.diametral("A"), ("size", "A", 0.0, rep, 0.0))
+                  for n in sizes if n != cells]
+    runs = run(first)
+    zeta0 = {r.replicate: r.delta_crit for r in runs if r.kind == "four"}
+    runs += run([(grains[rep], Scene.four_contacts(four_alpha, "A", gap=shift, gap_unit="zeta0").with_zeta0(zeta0[rep]),
+                  ("four", "A", four_alpha, rep, shift)) for rep in range(replicates) for shift in (1.0, 0.1)])
+    return Study(cells=cells, replicates=replicates, alphas=alphas, sizes=tuple(sizes), runs=runs,
+                 wall_time=time.perf_counter() - t0)
