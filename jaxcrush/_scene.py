@@ -10,7 +10,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
-__all__ = ["Wall", "Solver", "Scene", "default_bond_damping", "default_solver"]
+__all__ = ["Wall", "Solver", "Scene", "default_bond_damping", "default_solver", "DEFAULT_ITERATIONS"]
 
 _CASES = ("A", "B")
 _METHODS = ("jacobi", "apgd", "chebyshev")
@@ -70,9 +70,8 @@ class Solver:
     Args:
         max_iter: iteration cap per time step (the loop is fixed-length and freezes once
             converged, so that it vmaps and differentiates). A ``Scene`` given no solver
-            takes ``default_solver(case, bond_damping)`` (200 in case A with its default
-            implicit dashpots, 100 with explicit ones, 1000 in case B with its default
-            explicit dashpots, 500 with implicit ones).
+            takes ``default_solver(case, bond_damping)``, whose counts are the table
+            ``DEFAULT_ITERATIONS``.
         tol: stop when the relative impulse change ``|P_k+1 - P_k| / |P_k+1|`` falls below it;
             0 (default) runs ``max_iter`` iterations and compiles no stopping test (the
             change falls only ~1/k, a poor test: docs/model.md section 6).
@@ -84,9 +83,8 @@ class Solver:
         method: ``"apgd"`` (default: Nesterov-accelerated projected gradient with adaptive
             restart, as in Chrono), ``"jacobi"`` (projected Jacobi) or ``"chebyshev"``
             (projected Jacobi with Chebyshev semi-iterative acceleration, as in Wang 2015 for
-            position-based dynamics). All are fully parallel; at N = 500 APGD with 100
-            iterations is within 0.6 % of the converged Fmax, Jacobi with 30 within 10 %
-            (benchmarks/RESULTS.md).
+            position-based dynamics). All are fully parallel; how far each is from converged
+            per iteration count: benchmarks/RESULTS.md, "Error against run time".
         spectral_radius: ``"chebyshev"`` only: the estimate rho in (0, 1) of the spectral
             radius of the Jacobi iteration that sets the Chebyshev weights
             ``omega_k+1 = 4 / (4 - rho^2 omega_k)``; too small accelerates little, too close
@@ -146,17 +144,15 @@ class Scene:
             ``"energy"``: forces and moments are the exact gradient of the bond energy (the
             frame turns with the pair's mean rotation) and the dashpots act on the stretch
             rates: conservative and angular-momentum conserving, but the frame then resists
-            the rotation of a cell about its seed. Compared in benchmarks/RESULTS.md.
+            the rotation of a cell about its seed.
         bond_damping: ``"explicit"`` (the paper's scheme: the dashpots act with the
-            start-of-step velocities, and the per-bond critical damping then bounds dt about
-            7x below the undamped limit) or ``"implicit"``: the dashpot impulses
+            start-of-step velocities, and the per-bond critical damping then bounds dt well
+            below the undamped limit) or ``"implicit"``: the dashpot impulses
             ``-dt eta U+`` use the end-of-step velocities and are solved with the contact
             impulses (unconstrained rows of the same solve), so only the springs limit dt.
-            Needs ``bond_forces="points"``. Default (None): ``default_bond_damping``,
-            implicit in case A (within 0.9 % of the converged explicit reference on Fmax and
-            1.7 % on delta_crit at N = 80, 500 and 2000, 1.6-3.1x faster than the explicit
-            scheme: benchmarks/RESULTS.md, "Error against run time"), explicit in case B
-            (where implicit dashpots are 8 % off on delta_crit) and with ``bond_forces="energy"``.
+            Needs ``bond_forces="points"``. Default (None): ``default_bond_damping``:
+            implicit in case A, explicit in case B and with ``bond_forces="energy"`` (the
+            measurements that chose them: benchmarks/RESULTS.md, "Error against run time").
         bond_breakage: ``"brittle"`` (default, the paper's model: a bond breaks at once when
             a component reaches its strength) or ``"smooth"``: a damage variable D rises from
             0 to 1 over a load-to-strength ratio ``1 +- Params.break_width / 2`` (smoothstep,
@@ -181,11 +177,8 @@ class Scene:
             same solve (a compliance term on each row), so dt is not reduced; kappa -> infinity
             recovers the rigid model. Wall contacts stay rigid. Needs the gap law.
         solver: contact-solver settings; default ``default_solver(case, bond_damping)``: APGD
-            with 200 iterations in case A with implicit dashpots (the solve carries their rows
-            too), 100 with explicit ones, 1000 in case B (500 with implicit dashpots), where
-            the frictional network needs them (issue 4's grid, benchmarks/RESULTS.md: with 100,
-            Fmax is 5.6 % high at alpha = 0 and 54 % low at alpha = 60 deg; at N = 500, alpha =
-            60 deg, 500 iterations are 3.5 % low and 1000 within 0.4 % of a 2000-iteration run).
+            with the iteration count of ``DEFAULT_ITERATIONS`` (case B's frictional network
+            needs several times case A's; benchmarks/RESULTS.md, "Error against run time").
         gravity: a body acceleration (units of d / tau^2), or None (the paper's scenes: no
             gravity term is compiled).
         dtype: ``"float64"`` or ``"float32"`` (state stored as displacements from the
@@ -334,11 +327,12 @@ def _check_case(case):
         raise ValueError(f"case must be one of {_CASES}, got {case!r}")
 
 
-# The default bond damping per case, and the iterations per step of the default solver per case
-# and damping (benchmarks/RESULTS.md, "Error against run time"; case B with implicit dashpots,
-# not its default, is measured at N = 80 only, and its 500 is not measured at N = 500).
+# The default bond damping per case (benchmarks/RESULTS.md, "Error against run time").
 _CASE_DAMPING = {"A": "implicit", "B": "explicit"}
-_ITERATIONS = {("A", "implicit"): 200, ("A", "explicit"): 100, ("B", "implicit"): 500, ("B", "explicit"): 1000}
+# APGD iterations per step of the default solver, per (case, bond damping): the one home of
+# these counts (chosen on the error-against-run-time study, benchmarks/RESULTS.md).
+DEFAULT_ITERATIONS = {("A", "implicit"): 200, ("A", "explicit"): 100, ("B", "implicit"): 500,
+                      ("B", "explicit"): 1000}
 
 
 def default_bond_damping(case: str, bond_forces: str = "points") -> str:
@@ -350,14 +344,13 @@ def default_bond_damping(case: str, bond_forces: str = "points") -> str:
 
 def default_solver(case: str, bond_damping: str | None = None, **settings) -> Solver:
     """The default contact solver of a case and bond damping (None: the case's default):
-    APGD, 200 iterations in case A with implicit dashpots, 100 with explicit ones, 1000 in
-    case B with explicit dashpots, 500 with implicit ones; ``settings`` (Solver fields)
+    APGD with the iteration count of ``DEFAULT_ITERATIONS``; ``settings`` (Solver fields)
     override it."""
     _check_case(case)
     damping = default_bond_damping(case) if bond_damping is None else bond_damping
     if damping not in _BOND_DAMPING:
         raise ValueError(f"bond_damping must be one of {_BOND_DAMPING}, got {damping!r}")
-    return Solver(**{"max_iter": _ITERATIONS[(case, damping)], **settings})
+    return Solver(**{"max_iter": DEFAULT_ITERATIONS[(case, damping)], **settings})
 
 
 def case_terms(case: str) -> dict:

@@ -252,7 +252,8 @@ def _rotation_matrices(rotvec: np.ndarray) -> np.ndarray:
     return Rotation.from_rotvec(rotvec).as_matrix()
 
 
-def main(argv=None) -> int:
+def build_parser() -> argparse.ArgumentParser:
+    """The command line's parser: one subcommand per job."""
     parser = argparse.ArgumentParser(prog="jaxcrush", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="the default job: a diametral crushing test of the default grain")
@@ -312,7 +313,11 @@ def main(argv=None) -> int:
                      help="redraw the figures and report.md from a saved study.npz instead of running")
     rep.add_argument("--command-line", default=None, help=argparse.SUPPRESS)
     rep.set_defaults(func=_cmd_reproduce)
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
     try:
         return args.func(args)
     except ValueError as err:

@@ -1,7 +1,7 @@
 """Implicit bond dashpots (``Scene.bond_damping = "implicit"``): rows of the contact solve.
 
 The paper's dashpots are explicit: the force ``-eta U`` uses the start-of-step velocities,
-and with per-bond critical damping the stable step is then about 7x below the undamped
+and with per-bond critical damping the stable step is then several times below the undamped
 limit (docs/model.md section 6). Implicit, the dashpot impulse of a step uses the end-of-step
 relative velocity of the cohesion points, ``Q = -a U+`` with ``a = dt eta`` per component
 (n, t, s); with ``U+ = U_free + W Q + (contact coupling)`` that is the minimiser of

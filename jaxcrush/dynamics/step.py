@@ -65,8 +65,8 @@ def step(scene, model, params, state: State, remat: bool = False):
 
     disp_m, rot_m = _drift(state.displacement, state.rotation, v, w, (1.0 - theta) * dt)
     # Materialised once: XLA would otherwise fuse the drift (its cos and sin) into every
-    # per-component gather of it and recompute it per bond and face point (forward mode
-    # with the implicit solver derivative 1.4x slower at N = 500, benchmarks/RESULTS.md).
+    # per-component gather of it and recompute it per bond and face point (measurably slower
+    # in forward mode, benchmarks/RESULTS.md, "Component tuples").
     disp_m, rot_m = jax.lax.optimization_barrier((disp_m, rot_m))
     time_m = (state.step + (1.0 - theta)) * dt
 

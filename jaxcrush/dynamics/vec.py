@@ -7,11 +7,11 @@ tuples (``join`` stacks them back). Why tuples:
 
 * XLA on the CPU turns reductions over small axes (``jnp.sum(..., axis=-1)``, ``einsum``,
   batched 3x3 matmuls) into slow generic loops, while component arithmetic fuses into one
-  vectorised elementwise kernel: 5-15x faster in the contact loop (benchmarks/RESULTS.md).
+  vectorised elementwise kernel, several times faster in the contact loop.
 * Reverse mode: the transpose of reading a component of a stacked array is a pad back to
   the full array, and stacking then slicing at every operation made the contact geometry's
-  value and gradient ~12x its value at N = 500; kept as tuples from the gather of the cells'
-  state to the solver's rows, the pads go (benchmarks/RESULTS.md, "Component tuples").
+  gradient cost many times its value; kept as tuples from the gather of the cells' state to
+  the solver's rows, the pads go (benchmarks/RESULTS.md, "Component tuples").
 """
 
 from __future__ import annotations

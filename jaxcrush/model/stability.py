@@ -12,8 +12,8 @@ Both are computed once, in the reference configuration with every bond intact.
 * Projected Jacobi converges on the frictionless problem for steps below
   ``2 / lambda_max(D^-1 W)`` (W the Delassus operator H^T M^-1 H). D is its diagonal times
   each row's multiplicity (the points of the same face, or of the same cell on the same wall,
-  whose rows are nearly parallel): with 4 points per face and the wall candidates this cuts
-  lambda_max from ~55 to ~4 at N = 500, a ~4x larger step for the typical point.
+  whose rows are nearly parallel), which lowers lambda_max and so lengthens the step of the
+  typical point several times with 4 points per face.
 """
 
 from __future__ import annotations

@@ -20,23 +20,23 @@ Two things make the discrete model non-differentiable, and the smoothed model re
   where they happened: exact for the stiffnesses, damping and friction until the first break,
   and 0 for the strengths.
 * Rigid contacts on every face (all touching at gap 0 from the start) make the discrete
-  dynamics chaotic: at N = 200 the tangent of the wall force grows ~3x per record from the
-  tenth record on, before any bond is damaged, and a change of 1e-16 in the rounding (a
-  vmapped instead of a plain program) moves the force by up to 7 % by the peak; AD and finite
-  differences of such a map agree at no step size. Compliant contacts
+  dynamics chaotic: the tangent of the wall force grows geometrically per record before any
+  bond is damaged, and a change in the last bit of the rounding (a vmapped instead of a plain
+  program) moves the force by percents by the peak; AD and finite differences of such a map
+  agree at no step size. Compliant contacts
   (``Scene(contact_stiffness=kappa)``) make the contact problem strongly monotone and the
   dynamics regular: with kappa = 100 the per-record AD tangents equal central differences
-  with h = 1e-7 to 1e-5 relative through the peak and after it (``benchmarks/RESULTS.md``).
-  ``fmax_and_grad`` warns for a scene with rigid contacts. The compliance lowers Fmax (at
-  N = 200, case A: rigid 7.9e-4, kappa = 1000: 6.4e-4, 100: 5.6e-4, 10: 3.1e-4).
+  through the peak and after it (``tests/test_gradients.py``). ``fmax_and_grad`` warns for
+  a scene with rigid contacts. The compliance lowers Fmax, more the softer it is (README,
+  "Derivatives of Fmax").
 
 Through each contact solve the derivative is, by default, that of its iterations as run
 (``Solver(derivative="unrolled")``: exact for the discrete model, converged or not). The
 option ``Solver(derivative="implicit")`` differentiates the contact problem's solution
 instead (the linearised problem at the last iterate, ``dynamics.solver``): the same values, cheaper
 derivatives (the iterations are neither recorded nor recomputed for the reverse pass), exact
-for converged solves and off by as much as the solves are from converged otherwise (a few
-percent with Jacobi 30 at N = 500; benchmarks/RESULTS.md).
+for converged solves and off by as much as the solves are from converged otherwise
+(``tests/test_gradients.py``).
 """
 
 from __future__ import annotations

@@ -2,8 +2,8 @@
 
 On a multi-core CPU this is the fastest way to run many independent members: one XLA
 computation keeps only about one core busy, and XLA's intra-op threads spread over several
-cores cost more than they give (benchmarks/RESULTS.md, ensembles: this pool 2.01x one pinned
-core at N = 500, two host devices in one process 1.36-1.68x). Workers are started
+cores cost more than they give (benchmarks/RESULTS.md, "Ensembles": this pool against host
+devices in one process). Workers are started
 with ``spawn`` (JAX is not fork-safe), take tasks from one queue as they become free, and send
 their items back to the parent, which alone writes results. Ctrl-C, an error or a lost worker
 stops every worker; what the parent already received is kept.
