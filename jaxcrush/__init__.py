@@ -11,7 +11,7 @@ _jax.config.update("jax_enable_x64", True)
 from ._params import Params
 from ._result import Result, RunControl
 from ._scene import Scene, Solver, Wall, default_bond_damping, default_solver
-from ._version import __version__  # noqa: F401
+from ._version import __version__
 from .dynamics.state import State
 from .grain.domain import Box, Polytope, Prism
 from .grain.fragments import Fragments, fragments
@@ -39,6 +39,7 @@ __all__ = [
     "Params",
     "Polytope",
     "Prism",
+    "__version__",
     "Result",
     "RunControl",
     "Sensitivity",

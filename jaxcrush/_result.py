@@ -71,9 +71,13 @@ class Result:
             largest final relative impulse change; max_penetration: ``[T]`` largest predicted
             overlap at a step's end.
         fmax, delta_crit: peak of the loading wall's force and the top displacement there.
-        bond_break_step, bond_break_mode: ``[n_bonds]`` (-1 while intact).
-        displacement: ``[n_cells, 3]``; rotation: ``[n_cells, 3]`` rotation vectors, at the end.
+        bond_break_step, bond_break_mode: ``[n_bonds]`` (-1 while intact); a bond broke in
+            step ``k`` ends at ``(k + 1) dt``, the records' time convention.
+        displacement: ``[n_cells, 3]``; rotation: ``[n_cells, 3]`` rotation vectors.
         status: "max displacement", "force drop", "max steps", "interrupted" or "diverged: ...".
+        The final fields (break steps and modes, displacement, rotation, ``state``, ``steps``)
+        are those of the last record: the run's state freezes at the record that stops it, so
+        every number, file and figure of a result describes that moment.
         steps, dt, dt_limit, record_every, wall_time (s, without compile), compile_time (s).
         scene: the scene run (wall gaps in d); zeta0: the unshifted run's delta_crit when the
             requested scene had gaps in units of zeta0 (nan otherwise).

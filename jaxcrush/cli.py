@@ -17,7 +17,7 @@ from .io.export import cells_mesh, write_mesh
 from .io.plot import plot_broken_bonds, plot_force_displacement
 from .io.store import write_members
 from .run.simulate import simulate
-from .study.analysis import classify_pattern, crack_surface, damage_zone_width, percolation
+from .study.analysis import broken_before, classify_pattern, crack_surface, damage_zone_width, percolation
 
 DEFAULT_CELLS = 300
 
@@ -200,9 +200,11 @@ def _write_crack_series(tess, res, out, key, frames: int, fmt: str) -> None:
     from .io.export import faces_mesh
     from .io.xdmf import write_xdmf
 
-    times = res.time[np.unique(np.linspace(0, len(res.time) - 1, max(1, frames)).round().astype(int))]
-    break_time = np.where(res.bond_break_step >= 0, res.bond_break_step * res.dt, np.inf)
-    broken = (break_time[None, :] <= times[:, None]).astype(np.int8)  # [n_times, n_faces]
+    index = np.unique(np.linspace(0, len(res.time) - 1, max(1, frames)).round().astype(int))
+    times = res.time[index]
+    # On step counts, not times: a frame counts the bonds broken in the steps before its record.
+    broken = np.stack([broken_before(res.bond_break_step, (r + 1) * res.record_every)
+                       for r in index]).astype(np.int8)  # [n_times, n_faces]
     if fmt == "xdmf":
         mesh = faces_mesh(tess, cell_data={"break_mode": res.bond_break_mode})
         order = np.concatenate(mesh.cell_data["face_id"])  # faces_mesh groups faces by vertex count

@@ -14,10 +14,52 @@ import jax.numpy as jnp
 
 from . import vec
 from .bonds import bond_geometry, bond_stretch, elastic_energy
+from .pytree import pytree_dataclass
 from .solver import SOLUTION_NAME
 from .step import step, world_tensor
 
-__all__ = ["run_records", "kinetic_energy"]
+__all__ = ["run_records", "kinetic_energy", "StopRule", "STOP_NAMES"]
+
+# Record field ``stop``: why the run stops at this record (0: it goes on; -1: a record after
+# the stop, whose state is frozen).
+STOP_NAMES = {1: "force drop", 2: "max displacement", 3: "max steps", 4: "diverged"}
+
+
+@pytree_dataclass
+class StopRule:
+    """The stop criteria of a run, checked on the device after every record (traced
+    scalars: another run control does not recompile). At the first record where one holds,
+    the state freezes: the records after it in the chunk repeat it with ``stop = -1``, and the
+    chunk's final state is the state of that record, so that everything taken from a run
+    describes the same moment.
+
+    Attributes:
+        loading: int32 index of the loading wall.
+        fraction: force drop: bonds have broken and the loading force is below ``fraction``
+            times its running maximum (0: never).
+        max_displacement: the top displacement reaches this (less 1e-9 relative).
+        max_steps: int32; the number of steps reaches this.
+        peak: the running maximum of the loading force before this chunk.
+    """
+
+    loading: jnp.ndarray
+    fraction: jnp.ndarray
+    max_displacement: jnp.ndarray
+    max_steps: jnp.ndarray
+    peak: jnp.ndarray
+
+
+def _stop_code(stop: StopRule, state, rec, peak):
+    """``(code, peak)`` after one record (``STOP_NAMES``; 0: go on), in the priority divergence,
+    force drop, max displacement, max steps."""
+    force = rec["wall_normal_force"][stop.loading]
+    peak = jnp.maximum(peak, force)
+    broken = jnp.sum(rec["broken_count"]) > 0
+    drop = (stop.fraction > 0) & broken & (peak > 0) & (force < stop.fraction * peak)
+    far = rec["top_displacement"] >= stop.max_displacement * (1 - 1e-9)
+    code = jnp.where(state.bad_step >= 0, 4, jnp.where(drop, 1, jnp.where(far, 2, jnp.where(
+        state.step >= stop.max_steps, 3, 0))))
+    return code.astype(jnp.int32), peak
 
 def kinetic_energy(model, state):
     inertia = world_tensor(state.rotation, model.inertia)
@@ -55,9 +97,11 @@ def _record(scene, model, params, state, wall_impulse, iterations, residual, pen
 
 
 @functools.partial(jax.jit, static_argnames=("scene", "n_records", "record_every", "remat"))
-def run_records(scene, model, params, state, n_records: int, record_every: int, remat: bool = False):
+def run_records(scene, model, params, state, n_records: int, record_every: int, remat: bool = False,
+                stop: StopRule | None = None):
     """``n_records`` records of ``record_every`` steps each; returns ``(state, records)`` with
-    every record field of leading size ``n_records``.
+    every record field of leading size ``n_records``. With a ``stop`` rule the records have a
+    field ``stop`` too and the state freezes at the first record where the rule holds.
 
     ``remat=True`` (for reverse mode) checkpoints each record, each step and each solver
     iteration: the backward pass keeps the state at every record boundary and, while it
@@ -90,4 +134,18 @@ def run_records(scene, model, params, state, n_records: int, record_every: int, 
 
     if remat:
         one_record = jax.checkpoint(one_record)
-    return jax.lax.scan(one_record, state, None, length=n_records)
+    if stop is None:
+        return jax.lax.scan(one_record, state, None, length=n_records)
+
+    def until_stop(carry, _):
+        st, peak, stopped = carry
+        new, rec = one_record(st, None)
+        code, new_peak = _stop_code(stop, new, rec, peak)
+        # The select sits outside the steps' loop: the steps compile as without a stop rule.
+        st = jax.tree_util.tree_map(lambda old, nxt: jnp.where(stopped, old, nxt), st, new)
+        rec["stop"] = jnp.where(stopped, -1, code)
+        return (st, jnp.where(stopped, peak, new_peak), stopped | (code > 0)), rec
+
+    init = (state, jnp.asarray(stop.peak, state.velocity.dtype), jnp.zeros((), bool))
+    (state, _, _), records = jax.lax.scan(until_stop, init, None, length=n_records)
+    return state, records

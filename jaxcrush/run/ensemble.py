@@ -271,17 +271,18 @@ class _Program:
         self.scene = scene
         self.record_every = record_every
         self.sharding = NamedSharding(Mesh(np.array(devices), ("member",)), PartitionSpec("member"))
-        self.chunk = jax.jit(jax.vmap(lambda m, p, s: run_records(scene, m, p, s, records_per_chunk, record_every)),
+        self.chunk = jax.jit(jax.vmap(lambda m, p, s, r: run_records(scene, m, p, s, records_per_chunk, record_every,
+                                                                     stop=r)),
                              in_shardings=self.sharding, out_shardings=self.sharding)
         self.compiled = None
         self.compile_time = 0.0
 
-    def __call__(self, model, params, state):
+    def __call__(self, model, params, state, rule):
         if self.compiled is None:
             t0 = _time.perf_counter()
-            self.compiled = self.chunk.lower(model, params, state).compile()
+            self.compiled = self.chunk.lower(model, params, state, rule).compile()
             self.compile_time = _time.perf_counter() - t0
-        return self.compiled(model, params, state)
+        return self.compiled(model, params, state, rule)
 
 
 def _run_batch(batch: _Batch, cache: dict):
@@ -314,12 +315,14 @@ def _run_batch(batch: _Batch, cache: dict):
     compiles_here = program.compiled is None
     t0 = _time.perf_counter()
     while any(t.status is None for t in trackers):
-        state, rec = program(model, params, state)
-        rec, steps, bad_step, bad_quantity = _fetch((rec, state.step, state.bad_step, state.bad_quantity))
+        rules = [t.rule(scene.dtype) for t in trackers] + [trackers[-1].rule(scene.dtype)] * fill
+        rule = _to_global(jax.tree_util.tree_map(lambda *xs: np.stack(xs), *rules), program.sharding)
+        state, rec = program(model, params, state, rule)
+        rec, bad_step, bad_quantity = _fetch((rec, state.bad_step, state.bad_quantity))
         for j, t in enumerate(trackers):
             if t.status is not None:
                 continue
-            t.update({k: v[j] for k, v in rec.items()}, int(steps[j]), int(bad_step[j]), int(bad_quantity[j]))
+            t.update({k: v[j] for k, v in rec.items()}, int(bad_step[j]), int(bad_quantity[j]))
             if t.status is not None:
                 final = jax.tree_util.tree_map(lambda a, j=j: a[j], _fetch(state))
                 m = members[j]

@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._result import RECORD_FIELDS, Result, RunControl, rotation_vector
-from ..dynamics.scan import run_records
+from ..dynamics.scan import STOP_NAMES, StopRule, run_records
 from ..dynamics.state import BAD_NAMES, initial_state
 from ..model.prepare import DT_SAFETY, cast_params, check_loading, prepare, steps_per_record
 from .checkpoint import beside, fingerprint, load_checkpoint, save_checkpoint
@@ -77,25 +77,26 @@ def simulate(tessellation, scene, params=None, *, dt=None, dt_safety: float = DT
     state = initial_state(model, scene)
 
     t0 = _time.perf_counter()
-    chunk = run_records.lower(scene, model, dev_params, state, records_per_chunk, record_every).compile()
+    run = RunTracker(loading, control)
+    chunk = run_records.lower(scene, model, dev_params, state, records_per_chunk, record_every, False,
+                              run.rule(scene.dtype)).compile()
     compile_time = _time.perf_counter() - t0
 
-    run = RunTracker(loading, control)
     key = None
     if checkpoint is not None:
         key = fingerprint(tessellation, scene, params, info["dt"], record_every, records_per_chunk)
         saved = load_checkpoint(checkpoint, key, state)
         if saved is not None:
             state, records = saved
-            run.update(records, int(state.step), int(state.bad_step), int(state.bad_quantity))
+            run.update(records, int(state.bad_step), int(state.bad_quantity))
     bar = _progress(progress, max_displacement)
     t0 = _time.perf_counter()
     try:
         while run.status is None:
-            new_state, rec = chunk(model, dev_params, state)
+            new_state, rec = chunk(model, dev_params, state, run.rule(scene.dtype))
             rec = jax.device_get(rec)
             state = new_state
-            run.update(rec, int(state.step), int(state.bad_step), int(state.bad_quantity))
+            run.update(rec, int(state.bad_step), int(state.bad_quantity))
             if key is not None and (run.status is not None or len(run.chunks) % checkpoint_every == 0):
                 save_checkpoint(checkpoint, key, jax.device_get(state), run.chunks)
             if bar is not None:
@@ -114,48 +115,51 @@ def simulate(tessellation, scene, params=None, *, dt=None, dt_safety: float = DT
 
 
 class RunTracker:
-    """Host-side bookkeeping of one run between chunks: its records and its stop criterion.
+    """Host-side bookkeeping of one run between chunks: its records, its stop rule and status.
 
-    ``status`` stays None while the run goes on; ``update`` sets it to "force drop",
-    "max displacement", "max steps" or "diverged: ..." once a criterion is met.
+    The criteria are checked on the device (``dynamics.scan.StopRule``): each chunk's records
+    carry a ``stop`` code, and ``update`` keeps the records up to the first record that stops
+    the run, whose state the chunk returns. ``status`` stays None while the run goes on, then
+    is "force drop", "max displacement", "max steps" or "diverged: ...".
     """
 
     def __init__(self, loading: int, control: RunControl):
         self.loading = loading
-        self.max_displacement = control.max_displacement
-        self.stop_after_peak = control.stop_after_peak
-        self.max_steps = control.max_steps
+        self.control = control
         self.chunks: list[dict] = []
         self.status: str | None = None
-        self.stop: int | None = None
         self.top = 0.0
+        self.peak = -np.inf
 
-    def update(self, rec: dict, steps: int, bad_step: int, bad_quantity: int) -> None:
-        """Take one chunk's records (host arrays) and the state's step counters."""
+    def rule(self, dtype) -> StopRule:
+        """The stop rule of the next chunk (numpy scalars, floats in the scene's ``dtype``),
+        with the loading force's running maximum so far."""
+        c, real = self.control, np.dtype(dtype).type
+        return StopRule(loading=np.int32(self.loading),
+                        fraction=real(0.0 if c.stop_after_peak is None else c.stop_after_peak),
+                        max_displacement=real(c.max_displacement),
+                        max_steps=np.int32(np.iinfo(np.int32).max if c.max_steps is None else c.max_steps),
+                        peak=real(self.peak))
+
+    def update(self, rec: dict, bad_step: int, bad_quantity: int) -> None:
+        """Take one chunk's records (host arrays) and the state's divergence counters."""
+        codes = rec.pop("stop", None)  # None: a checkpoint written before the rule
+        hit = np.flatnonzero(codes > 0) if codes is not None else []
+        if len(hit):
+            rec = {k: v[:hit[0] + 1] for k, v in rec.items()}
         self.chunks.append(rec)
-        self.top = float(rec["top_displacement"][-1])
-        if bad_step >= 0:
-            self.status = f"diverged: {BAD_NAMES[bad_quantity]} not finite at step {bad_step}"
-            return
-        force = np.concatenate([c["wall_normal_force"][:, self.loading] for c in self.chunks])
-        broken = np.concatenate([c["broken_count"].sum(axis=1) for c in self.chunks])
-        self.stop = _stop_index(force, broken, self.stop_after_peak)
-        if self.stop is not None:
-            self.status = "force drop"
-        elif self.top >= self.max_displacement:
-            self.status = "max displacement"
-        elif self.max_steps is not None and steps >= self.max_steps:
-            self.status = "max steps"
+        if len(rec["top_displacement"]):
+            self.top = float(rec["top_displacement"][-1])
+            self.peak = max(self.peak, float(np.max(rec["wall_normal_force"][:, self.loading])))
+        if len(hit):
+            code = int(codes[hit[0]])
+            self.status = (f"diverged: {BAD_NAMES[bad_quantity]} not finite at step {bad_step}" if code == 4
+                           else STOP_NAMES[code])
 
     def result(self, tessellation, scene, params, final, info, record_every, wall_time, compile_time) -> Result:
-        """The ``Result`` from the records and the final (host) state ``final``, which may be
-        padded beyond the tessellation's cells and bonds."""
+        """The ``Result`` from the records and the final (host) state ``final`` (the state of
+        the last record kept), which may be padded beyond the tessellation's cells and bonds."""
         records = {k: np.concatenate([c[k] for c in self.chunks]) for k in RECORD_FIELDS}
-        if self.status == "force drop":
-            records = {k: v[:self.stop + 1] for k, v in records.items()}
-        elif self.status == "max displacement":
-            keep = int(np.searchsorted(records["top_displacement"], self.max_displacement * (1 - 1e-9))) + 1
-            records = {k: v[:keep] for k, v in records.items()}
         force = records["wall_normal_force"][:, self.loading]
         peak = int(np.nanargmax(force)) if np.any(np.isfinite(force)) else 0
         n_cells, n_bonds = tessellation.n_cells, tessellation.n_faces
@@ -179,16 +183,6 @@ class RunTracker:
             params=params,
             state=final,
         )
-
-
-def _stop_index(force, broken, fraction):
-    """The first record where bonds have broken and the force is below ``fraction`` of the
-    peak so far, after that peak (None if there is none)."""
-    if fraction is None or len(force) == 0:
-        return None
-    peak_so_far = np.maximum.accumulate(force)
-    hit = np.flatnonzero((broken > 0) & (force < fraction * peak_so_far) & (peak_so_far > 0))
-    return int(hit[0]) if len(hit) else None
 
 
 def _progress(enabled, total):

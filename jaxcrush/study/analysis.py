@@ -55,12 +55,13 @@ def percolation(tess, break_step: np.ndarray, record_every: int, top_displacemen
 
 
 def crack_surface(tess, break_step: np.ndarray, break_mode: np.ndarray, dt: float):
-    """The faces of the broken bonds (exact polygons) as a meshio mesh with cell data
-    ``face_id``, ``area``, ``break_time`` and ``break_mode`` (0 tension, 1 shear t,
-    2 shear s)."""
+    """The faces of the broken bonds (exact polygons, in the reference configuration) as a
+    meshio mesh with cell data ``face_id``, ``area``, ``break_time`` (the end of the step in
+    which the bond broke: step k ends at (k + 1) dt, the records' convention) and
+    ``break_mode`` (0 tension, 1 shear t, 2 shear s)."""
     broken = np.flatnonzero(np.asarray(break_step) >= 0)
     return faces_mesh(tess, broken, cell_data={
-        "break_time": np.asarray(break_step)[broken] * float(dt),
+        "break_time": (np.asarray(break_step)[broken] + 1) * float(dt),
         "break_mode": np.asarray(break_mode)[broken],
     })
 
