@@ -143,7 +143,7 @@ class RunTracker:
 
     def update(self, rec: dict, bad_step: int, bad_quantity: int) -> None:
         """Take one chunk's records (host arrays) and the state's divergence counters."""
-        codes = rec.pop("stop", None)  # None: a checkpoint written before the rule
+        codes = rec.get("stop")  # None: a checkpoint written before the rule
         hit = np.flatnonzero(codes > 0) if codes is not None else []
         if len(hit):
             rec = {k: v[:hit[0] + 1] for k, v in rec.items()}
