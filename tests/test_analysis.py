@@ -57,7 +57,8 @@ def test_crack_surface_holds_the_broken_faces_with_time_and_mode(grain):
     data = {k: np.concatenate(v) for k, v in mesh.cell_data.items()}
     np.testing.assert_array_equal(np.sort(data["face_id"]), broken)
     order = np.argsort(data["face_id"])
-    np.testing.assert_allclose(data["break_time"][order], 0.5 * step[broken])
+    # A bond broken in step k: the step ends at (k + 1) dt, the records' convention.
+    np.testing.assert_allclose(data["break_time"][order], 0.5 * (step[broken] + 1))
     np.testing.assert_array_equal(data["break_mode"][order], mode[broken])
     assert data["area"].sum() == pytest.approx(grain.face_area[broken].sum(), rel=1e-12)
 
