@@ -6,7 +6,8 @@ cores cost more than they give (benchmarks/RESULTS.md, "Ensembles": this pool ag
 devices in one process). Workers are started
 with ``spawn`` (JAX is not fork-safe), take tasks from one queue as they become free, and send
 their items back to the parent, which alone writes results. Ctrl-C, an error or a lost worker
-stops every worker; what the parent already received is kept.
+stops every worker; what the parent already received is kept. A worker whose parent dies,
+however it dies (``kill -9`` too), ends within about a second.
 """
 
 from __future__ import annotations
@@ -15,6 +16,8 @@ import multiprocessing
 import os
 import queue
 import signal
+import threading
+import time
 import traceback
 from collections.abc import Callable, Iterator, Sequence
 
@@ -48,7 +51,7 @@ class WorkerPool:
         self.todo, self.done = ctx.Queue(), ctx.Queue()
         try:
             for k in range(self.processes):
-                w = ctx.Process(target=_serve, args=(self.todo, self.done), daemon=True, name=f"jaxcrush-worker-{k}")
+                w = ctx.Process(target=_serve, args=(self.todo, self.done, os.getpid()), daemon=True, name=f"jaxcrush-worker-{k}")
                 # A new process inherits the affinity of the thread that starts it: every thread
                 # of the worker (XLA's, BLAS's) is then on its core from the start, as under taskset.
                 if self.processes <= len(cores):
@@ -96,8 +99,9 @@ class WorkerPool:
                 self.__exit__(None, None, None)
 
 
-def _serve(todo, done) -> None:
+def _serve(todo, done, parent: int) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops the workers
+    threading.Thread(target=_end_with_parent, args=(parent,), daemon=True).start()
     cache: dict = {}
     while True:
         work, n, task = todo.get()
@@ -108,3 +112,12 @@ def _serve(todo, done) -> None:
             done.put((n, "error", traceback.format_exc()))
             return
         done.put((n, "done", None))
+
+
+def _end_with_parent(parent: int, period: float = 0.5) -> None:
+    """End this worker once ``parent`` (the pid that started it) is gone, the worker then
+    re-parented, possibly before the worker got here: a parent killed with SIGKILL cannot
+    stop its workers itself."""
+    while os.getppid() == parent:
+        time.sleep(period)
+    os._exit(1)
