@@ -53,6 +53,8 @@ class RunControl:
             raise ValueError(f"record_interval must be a finite number > 0, got {self.record_interval!r}")
         if not (isinstance(self.records_per_chunk, int) and self.records_per_chunk >= 1):
             raise ValueError(f"records_per_chunk must be an integer >= 1, got {self.records_per_chunk!r}")
+        if self.max_steps is not None and not (isinstance(self.max_steps, int) and self.max_steps >= 1):
+            raise ValueError(f"max_steps must be None or an integer >= 1, got {self.max_steps!r}")
 
 
 @dataclasses.dataclass

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import functools
 import pathlib
 import sys
 import time
@@ -11,6 +12,7 @@ import numpy as np
 
 from ._result import RunControl
 from ._scene import Scene
+from ._version import __version__
 from .grain.fragments import fragments
 from .grain.tessellation import tessellate_cylinder
 from .io.export import cells_mesh, write_mesh
@@ -26,6 +28,7 @@ def _cmd_run(args) -> int:
     from .run.ensemble import Member
     from .io.serialise import atomic_write
 
+    RunControl(max_displacement=args.max_displacement)  # refuses a bad value before the tessellation
     scene = Scene.diametral(args.case, dtype=args.dtype)
     out = pathlib.Path(args.out)
     t0 = time.perf_counter()
@@ -60,12 +63,14 @@ def _cmd_run(args) -> int:
 
 
 def _write_member_outputs(tess, res, out: pathlib.Path, prefix: str = "") -> None:
-    """curve.csv, the two figures and the final state's VTU files of one run."""
+    """curve.csv (one row per record; units d, tau, k* d^2, k* d^3), the two figures and the
+    final state's VTU files of one run."""
+    energies = ("kinetic_energy", "elastic_energy", "dissipated_energy", "work")
     columns = np.column_stack([res.top_displacement, res.wall_normal_force, res.wall_tangential_force,
-                               res.broken_count])
+                               res.broken_count, res.time] + [getattr(res, e) for e in energies])
     header = ",".join(["top_displacement"] + [f"{w}_normal_force" for w in res.wall_names]
                       + [f"{w}_tangential_force" for w in res.wall_names]
-                      + ["broken_tension", "broken_shear_t", "broken_shear_s"])
+                      + ["broken_tension", "broken_shear_t", "broken_shear_s", "time"] + list(energies))
     np.savetxt(out / f"{prefix}curve.csv", columns, delimiter=",", header=header, comments="")
     plot_force_displacement(res, out / f"{prefix}force_displacement.png")
     plot_broken_bonds(tess, res, out / f"{prefix}broken_bonds.png")
@@ -179,6 +184,8 @@ def _cmd_plot(args) -> int:
 
 
 def _cmd_export(args) -> int:
+    if args.frames < 1:
+        raise ValueError(f"--frames must be an integer >= 1, got {args.frames}")
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     for key, m in _selected(args.results, args.member).items():
@@ -223,6 +230,7 @@ def _write_crack_series(tess, res, out, key, frames: int, fmt: str) -> None:
 def _cmd_info(args) -> int:
     from .run.estimate import describe
 
+    RunControl(max_displacement=args.max_displacement)  # refuses a bad value before the tessellation
     print(describe(args.cells, args.seed, args.case, args.dtype, args.max_displacement))
     return 0
 
@@ -257,14 +265,17 @@ def _rotation_matrices(rotvec: np.ndarray) -> np.ndarray:
 def build_parser() -> argparse.ArgumentParser:
     """The command line's parser: one subcommand per job."""
     parser = argparse.ArgumentParser(prog="jaxcrush", description=__doc__)
+    parser.add_argument("--version", action="version", version=f"jaxcrush {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
+    # Every option's help shows its default.
+    sub.add_parser = functools.partial(sub.add_parser, formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     run = sub.add_parser("run", help="the default job: a diametral crushing test of the default grain")
     run.add_argument("--cells", type=int, default=DEFAULT_CELLS, help="number of Voronoi cells")
     run.add_argument("--seed", type=int, default=0, help="random seed of the tessellation")
     run.add_argument("--case", choices=["A", "B"], default="A", help="the paper's material case")
-    run.add_argument("--dtype", choices=["float64", "float32"], default="float64")
+    run.add_argument("--dtype", choices=["float64", "float32"], default="float64", help="floating-point precision")
     run.add_argument("--max-displacement", type=float, default=RunControl.max_displacement,
-                     help="stop after this top-wall travel (d; default %(default)g)")
+                     help="stop after this top-wall travel (units of d)")
     run.add_argument("--out", default="out", help="output directory")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=_cmd_run)
@@ -288,17 +299,18 @@ def build_parser() -> argparse.ArgumentParser:
     ex = sub.add_parser("export", help="files for ParaView: final cells, crack growth time series")
     ex.add_argument("results", help="an HDF5 store")
     ex.add_argument("--member", default=None, help="one member's key (default: all)")
-    ex.add_argument("--frames", type=int, default=20, help="time steps of the crack series")
+    ex.add_argument("--frames", type=int, default=20, help="records shown in the crack series (>= 1)")
     ex.add_argument("--format", choices=["vtu", "xdmf"], default="vtu",
                     help="VTU files + .pvd, or XDMF 3 + HDF5 (one file pair per series)")
     ex.add_argument("--out", default="export", help="output directory")
     ex.set_defaults(func=_cmd_export)
     inf = sub.add_parser("info", help="the grain, dt, steps, memory and run-time estimate of a run, before it")
-    inf.add_argument("--cells", type=int, default=DEFAULT_CELLS)
-    inf.add_argument("--seed", type=int, default=0)
-    inf.add_argument("--case", choices=["A", "B"], default="A")
-    inf.add_argument("--dtype", choices=["float64", "float32"], default="float64")
-    inf.add_argument("--max-displacement", type=float, default=RunControl.max_displacement)
+    inf.add_argument("--cells", type=int, default=DEFAULT_CELLS, help="number of Voronoi cells")
+    inf.add_argument("--seed", type=int, default=0, help="random seed of the tessellation")
+    inf.add_argument("--case", choices=["A", "B"], default="A", help="the paper's material case")
+    inf.add_argument("--dtype", choices=["float64", "float32"], default="float64", help="floating-point precision")
+    inf.add_argument("--max-displacement", type=float, default=RunControl.max_displacement,
+                     help="the run's top-wall travel (units of d)")
     inf.set_defaults(func=_cmd_info)
     rep = sub.add_parser("reproduce", help="the paper's numerical study: figures and report.md with a "
                                            "verdict per claim")
@@ -325,6 +337,10 @@ def main(argv=None) -> int:
     except ValueError as err:
         print(f"jaxcrush: error: {err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        # Ctrl-C before anything could be kept (a run keeps what it has once a chunk is done).
+        print("jaxcrush: interrupted before any result was complete; nothing was kept", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -8,6 +8,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 
+import jaxcrush as jc
+from jaxcrush import cli
 from jaxcrush.cli import main
 from jaxcrush.study.config import SCHEMA, expand, parse_config
 from jaxcrush.io.store import read_store
@@ -142,3 +144,36 @@ def test_cli_sweep_plot_export(tmp_path, monkeypatch):
     assert main(["plot", "s.h5", "--member", "m9"]) == 2
     with pytest.raises(ValueError, match="no such configuration file"):
         load_toml(tmp_path / "missing.toml")
+
+
+def test_version_and_defaults_in_the_help(capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(["--version"])
+    assert exit_.value.code == 0 and capsys.readouterr().out.strip() == f"jaxcrush {jc.__version__}"
+    for command in ("run", "info", "export"):
+        with pytest.raises(SystemExit):
+            main([command, "--help"] if command != "export" else [command, "x.h5", "--help"])
+        assert "(default: " in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["info", "--max-displacement", "-1"], "max_displacement must be a finite number > 0"),
+    (["info", "--max-displacement", "nan"], "max_displacement must be a finite number > 0"),
+    (["run", "--max-displacement", "0"], "max_displacement must be a finite number > 0"),
+    (["export", "missing.h5", "--frames", "0"], "--frames must be an integer >= 1"),
+])
+def test_bad_options_are_refused_before_any_work(tmp_path, capsys, argv, match):
+    assert main(argv + (["--out", str(tmp_path / "out")] if argv[0] != "info" else [])) == 2
+    captured = capsys.readouterr()
+    assert match in captured.err and "tessellated" not in captured.out
+    assert not (tmp_path / "out").exists()
+
+
+def test_ctrl_c_before_the_first_chunk_ends_cleanly(tmp_path, capsys, monkeypatch):
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "simulate", interrupted)
+    assert main(["run", "--cells", "20", "--quiet", "--out", str(tmp_path)]) == 130
+    assert "interrupted before any result was complete" in capsys.readouterr().err
+    assert not (tmp_path / "results.h5").exists()

@@ -61,7 +61,9 @@ def test_cli_run_writes_curve_figure_and_meshes(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "Fmax = " in out
     curve = np.loadtxt(tmp_path / "curve.csv", delimiter=",", skiprows=1)
-    assert curve.shape[1] == 1 + 2 + 2 + 3 and curve[-1, 0] == pytest.approx(1e-3, rel=0.05)
+    header = (tmp_path / "curve.csv").read_text().splitlines()[0].split(",")
+    assert header[-5:] == ["time", "kinetic_energy", "elastic_energy", "dissipated_energy", "work"]
+    assert curve.shape[1] == 1 + 2 + 2 + 3 + 1 + 4 and curve[-1, 0] == pytest.approx(1e-3, rel=0.05)
     for name in ("force_displacement.png", "broken_bonds.png", "cells.vtu", "crack.vtu"):
         assert (tmp_path / name).stat().st_size > 0
     # The store holds the same run; the checkpoint is gone once it is written.
@@ -70,6 +72,7 @@ def test_cli_run_writes_curve_figure_and_meshes(tmp_path, capsys):
     attrs, members = read_store(tmp_path / "results.h5")
     assert attrs["config"]["cells"] == 40 and list(members) == ["m00000"]
     np.testing.assert_array_equal(members["m00000"].series["top_displacement"], curve[:, 0])
+    np.testing.assert_array_equal(members["m00000"].series["time"], curve[:, header.index("time")])
     assert not (tmp_path / "run.ckpt.h5").exists()
 
 

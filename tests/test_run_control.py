@@ -61,6 +61,8 @@ def test_float32_follows_float64(tess):
     (dict(max_displacement=-1.0), "max_displacement"),
     (dict(stop_after_peak=1.5), "stop_after_peak"),
     (dict(record_interval=0.0), "record_interval"),
+    (dict(max_steps=0), "max_steps must be None or an integer >= 1"),
+    (dict(max_steps=-5), "max_steps must be None or an integer >= 1"),
     (dict(dt=float("nan")), "dt must be"),
     (dict(params=jc.Params(sigma_n=-1.0)), "sigma_n"),
     (dict(params=jc.Params(k_t=0.0)), "k_t = 0 but the scene has tangential"),
