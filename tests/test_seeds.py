@@ -41,3 +41,19 @@ def test_bad_seed_requests():
     # Below the jamming bound, but past what sequential addition reaches: bounded attempts.
     with pytest.raises(ValueError, match="placed only"):
         jc.random_seeds(dom, 1000, min_distance=0.097)
+
+
+@pytest.mark.parametrize("seed", [-1, float("nan"), 1.5, "0", None, True])
+def test_a_seed_that_is_not_a_count_is_refused_by_name(seed):
+    with pytest.raises(ValueError, match=r"seed must be an integer >= 0 .* got "):
+        jc.tessellate_cylinder(20, seed=seed)
+
+
+def test_a_grain_too_large_for_the_memory_is_refused_before_any_work(monkeypatch):
+    from jaxcrush.grain import tessellation
+
+    monkeypatch.setattr(tessellation, "available_memory", lambda: 2**30)
+    with pytest.raises(ValueError, match=r"n_cells=100000 needs about 3.8 GiB .* n_cells must be <= 26214"):
+        jc.tessellate_cylinder(100_000)
+    with pytest.raises(ValueError, match=r"n_cells=100000 needs about"):
+        jc.tessellate(np.zeros((100_000, 3)), jc.Box())

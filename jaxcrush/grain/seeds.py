@@ -23,7 +23,8 @@ def random_seeds(domain: Polytope, n_cells: int, seed: int = 0, min_distance: fl
     sliver cells). The result depends only on ``(domain, n_cells, seed, min_distance)``.
 
     Raises:
-        ValueError: ``n_cells < 2``, a negative or non-finite ``min_distance``, or one too
+        ValueError: ``n_cells < 2``, a ``seed`` that is not an integer >= 0 (None too: every
+            grain is reproducible), a negative or non-finite ``min_distance``, or one too
             large to place ``n_cells`` points (checked against the jamming density first,
             then after a bounded number of candidates).
     """
@@ -32,6 +33,8 @@ def random_seeds(domain: Polytope, n_cells: int, seed: int = 0, min_distance: fl
     if not (isinstance(n_cells, (int, np.integer)) and n_cells >= 2):
         raise ValueError(f"n_cells must be an integer >= 2, got {n_cells!r}")
     n_cells = int(n_cells)
+    if isinstance(seed, bool) or not (isinstance(seed, (int, np.integer)) and seed >= 0):
+        raise ValueError(f"seed must be an integer >= 0 (the grain is reproducible from it), got {seed!r}")
     rng = np.random.default_rng(seed)
     if min_distance is None or min_distance == 0:
         return _uniform(domain, n_cells, rng)

@@ -26,6 +26,9 @@ _REPEAT = 1e-11
 _DUPLICATE = 1e-10
 # Faces with area below this (relative to extent^2) are degenerate and dropped.
 _MIN_AREA = 1e-22
+# Peak memory of a tessellation per cell, with a margin: 27-33 KiB measured at N = 5000-20000
+# (peak resident size less that of the imported package).
+_BYTES_PER_CELL = 40 * 1024
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -120,11 +123,13 @@ def tessellate(seeds, domain: Polytope) -> Tessellation:
     """The Voronoi cells of ``seeds [n_cells, 3]`` clipped to the convex ``domain``.
 
     Raises:
-        ValueError: fewer than 2 seeds, a wrong shape, non-finite seeds, seeds outside the
-            domain, or duplicate seeds (closer than 1e-10 times the domain extent).
+        ValueError: more seeds than the available memory can tessellate, fewer than 2 seeds,
+            a wrong shape, non-finite seeds, seeds outside the domain, or duplicate seeds
+            (closer than 1e-10 times the domain extent).
     """
     if not isinstance(domain, Polytope):
         raise ValueError(f"domain must be a Polytope (Prism, Box, ...), got {type(domain).__name__}")
+    check_memory(len(seeds))
     seeds = _check_seeds(seeds, domain)
     n = len(seeds)
     scale = domain.extent
@@ -194,7 +199,31 @@ def tessellate_cylinder(n_cells: int, seed: int = 0, *, diameter: float = 1.0, t
                         n_sides: int = 290, min_distance: float | None = None) -> Tessellation:
     """The paper's grain: ``n_cells`` uniform random seeds in a ``Prism`` and their Voronoi cells."""
     domain = Prism(diameter=diameter, thickness=thickness, n_sides=n_sides)
+    if isinstance(n_cells, (int, np.integer)) and not isinstance(n_cells, bool):
+        check_memory(int(n_cells))
     return tessellate(random_seeds(domain, n_cells, seed, min_distance), domain)
+
+
+def check_memory(n_cells: int) -> None:
+    """Refuse a tessellation of ``n_cells`` that would need more memory than is available."""
+    available = available_memory()
+    need = n_cells * _BYTES_PER_CELL
+    if available is not None and need > available:
+        raise ValueError(f"n_cells={n_cells} needs about {need / 2**30:.1f} GiB to tessellate "
+                         f"(~{_BYTES_PER_CELL // 1024} KiB per cell), more than the {available / 2**30:.1f} GiB "
+                         f"available: n_cells must be <= {available // _BYTES_PER_CELL}")
+
+
+def available_memory() -> int | None:
+    """Bytes of memory available to a new allocation (Linux ``MemAvailable``; None elsewhere)."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return None
 
 
 def _check_seeds(seeds, domain: Polytope) -> np.ndarray:
