@@ -64,6 +64,8 @@ def test_float32_follows_float64(tess):
     (dict(max_steps=0), "max_steps must be None or an integer >= 1"),
     (dict(max_steps=-5), "max_steps must be None or an integer >= 1"),
     (dict(dt=float("nan")), "dt must be"),
+    (dict(dt="0.01"), "dt must be None .* or a finite number > 0, got '0.01'"),
+    (dict(dt_safety="0.9"), "dt_safety must lie in"),
     (dict(params=jc.Params(sigma_n=-1.0)), "sigma_n"),
     (dict(params=jc.Params(k_t=0.0)), "k_t = 0 but the scene has tangential"),
     (dict(params=jc.Params(mu_cells=0.3)), "mu_cells"),
@@ -88,3 +90,14 @@ def test_bad_run_arguments_are_refused_before_any_work(tess, kwargs, match):
 def test_bad_scenes_are_refused(kwargs, match):
     with pytest.raises(ValueError, match=match):
         jc.Scene.diametral(**kwargs)
+
+
+def test_arguments_of_the_wrong_kind_are_refused_by_name(tess):
+    scene = jc.Scene.diametral("A")
+    for args, match in [((tess, "A"), "scene must be a Scene"), ((tess, None), "scene must be a Scene"),
+                        ((tess, scene, "A"), "params must be a Params or None"),
+                        (("grain", scene), "tessellation must be a Tessellation")]:
+        with pytest.raises(ValueError, match=match):
+            jc.simulate(*args, progress=False)
+    with pytest.raises(ValueError, match="ensemble member 1 must be a jc.Member"):
+        jc.simulate_ensemble([jc.Member(tess, scene), (tess, scene)], progress=False)

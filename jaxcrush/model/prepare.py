@@ -8,12 +8,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._params import Params
+from .._scene import Scene
+from ..grain.tessellation import Tessellation
 from ..dynamics.contacts import point_compliance
 from .build import build_model, to_device
 from .stability import jacobi_lambda_max, stability_limit
 
 __all__ = ["prepare", "prepare_host", "host_model", "choose_dt", "with_time_step", "cast_params",
-           "check_dt_safety", "check_loading", "steps_per_record", "DT_SAFETY"]
+           "check_dt_safety", "check_dt", "check_inputs", "check_loading", "steps_per_record", "DT_SAFETY"]
 
 DT_SAFETY = 0.9  # the default time step, as a fraction of the explicit stability limit
 
@@ -31,6 +33,7 @@ def prepare_host(tessellation, scene, params=None, *, dt=None, dt_safety: float 
     limit is refused unless ``force_dt``.
     """
     check_dt_safety(dt_safety)
+    check_dt(dt)
     host, params, info = host_model(tessellation, scene, params)
     dt = choose_dt(dt, dt_safety, info["dt_limit"], force_dt)
     host, info = with_time_step(host, scene, params, info, dt)
@@ -38,13 +41,35 @@ def prepare_host(tessellation, scene, params=None, *, dt=None, dt_safety: float 
 
 
 def check_dt_safety(dt_safety) -> None:
-    if not (0 < dt_safety <= 1):
+    if not (_is_real(dt_safety) and 0 < dt_safety <= 1):
         raise ValueError(f"dt_safety must lie in (0, 1], got {dt_safety!r}")
+
+
+def check_dt(dt) -> None:
+    """Refuse a ``dt`` that is neither None nor a finite number > 0 (before any work)."""
+    if dt is not None and not (_is_real(dt) and np.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt must be None (the default step) or a finite number > 0, got {dt!r}")
+
+
+def check_inputs(tessellation, scene, params) -> None:
+    """Refuse arguments of the wrong kind by name, before anything is built."""
+    if not isinstance(tessellation, Tessellation):
+        raise ValueError(f"tessellation must be a Tessellation (jc.tessellate_cylinder, jc.tessellate), "
+                         f"got {type(tessellation).__name__}")
+    if not isinstance(scene, Scene):
+        raise ValueError(f"scene must be a Scene (jc.Scene.diametral, ...), got {type(scene).__name__}")
+    if params is not None and not isinstance(params, Params):
+        raise ValueError(f"params must be a Params or None (the case's), got {type(params).__name__}")
+
+
+def _is_real(x) -> bool:
+    return isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, bool)
 
 
 def host_model(tessellation, scene, params=None):
     """Validate and build the host model, before a time step is chosen: ``(model, params,
     info)``, ``info`` with the explicit stability limit ``dt_limit``."""
+    check_inputs(tessellation, scene, params)
     params = Params.for_case(scene.case) if params is None else params
     params.check(scene)
     host = build_model(tessellation, scene)
@@ -56,10 +81,9 @@ def host_model(tessellation, scene, params=None):
 def choose_dt(dt, dt_safety: float, limit: float, force_dt: bool = False) -> float:
     """``dt``, or ``dt_safety * limit`` when None; a ``dt`` above ``limit`` is refused unless
     ``force_dt``."""
+    check_dt(dt)
     if dt is None:
         return dt_safety * limit
-    if not (np.isfinite(dt) and dt > 0):
-        raise ValueError(f"dt must be a finite number > 0, got {dt!r}")
     if dt > limit and not force_dt:
         raise ValueError(
             f"dt={dt:.4g} is above the explicit stability limit {limit:.4g} (by a factor "

@@ -34,8 +34,8 @@ from .._scene import Scene, Wall
 from ..dynamics.scan import run_records
 from ..dynamics.state import initial_state
 from ..model.build import capacities, pad_model, to_device
-from ..model.prepare import (DT_SAFETY, cast_params, check_dt_safety, check_loading, choose_dt, host_model,
-                             steps_per_record, with_time_step)
+from ..model.prepare import (DT_SAFETY, cast_params, check_dt, check_dt_safety, check_inputs, check_loading,
+                             choose_dt, host_model, steps_per_record, with_time_step)
 from .pool import WorkerPool
 from .simulate import RunTracker, zeta0_of
 
@@ -98,6 +98,7 @@ def simulate_ensemble(members: Sequence[Member], *, batch_size: int | None = Non
     """
     control = RunControl(max_displacement, stop_after_peak, record_interval, records_per_chunk, max_steps)
     check_dt_safety(dt_safety)
+    check_dt(dt)
     _check_processes(processes, devices)
     options = dict(batch_size=batch_size, devices=devices, dt=dt, dt_safety=dt_safety, control=control,
                    on_result=on_result, progress=progress, built={})
@@ -122,7 +123,10 @@ def _simulate_ensemble(members, pool: WorkerPool | None, *, batch_size, devices,
     members = list(members)
     prepared = []  # per member: (host model without its time step, info)
     for i, m in enumerate(members):
+        if not isinstance(m, Member):
+            raise ValueError(f"ensemble member {i} must be a jc.Member, got {type(m).__name__}")
         try:
+            check_inputs(m.tessellation, m.scene, m.params)
             check_loading(m.scene)
             host, params, info = _host(built, m.tessellation, m.scene.unshifted(), m.params)
             choose_dt(dt, dt_safety, info["dt_limit"])

@@ -13,7 +13,8 @@ import numpy as np
 from .._result import RECORD_FIELDS, Result, RunControl, rotation_vector
 from ..dynamics.scan import STOP_NAMES, StopRule, run_records
 from ..dynamics.state import BAD_NAMES, initial_state
-from ..model.prepare import DT_SAFETY, cast_params, check_loading, prepare, steps_per_record
+from ..model.prepare import (DT_SAFETY, cast_params, check_dt, check_dt_safety, check_inputs, check_loading, prepare,
+                             steps_per_record)
 from .checkpoint import beside, fingerprint, load_checkpoint, save_checkpoint
 
 __all__ = ["simulate", "RunTracker", "zeta0_of"]
@@ -60,6 +61,9 @@ def simulate(tessellation, scene, params=None, *, dt=None, dt_safety: float = DT
     control = RunControl(max_displacement, stop_after_peak, record_interval, records_per_chunk, max_steps)
     if not (isinstance(checkpoint_every, int) and checkpoint_every >= 1):
         raise ValueError(f"checkpoint_every must be an integer >= 1, got {checkpoint_every!r}")
+    check_inputs(tessellation, scene, params)
+    check_dt(dt)
+    check_dt_safety(dt_safety)
     loading = check_loading(scene)
     if scene.gaps_in_zeta0:
         same = dict(dt=dt, dt_safety=dt_safety, force_dt=force_dt, progress=progress,
