@@ -24,9 +24,10 @@ def test_divergence_stops_the_run_and_keeps_the_records(tess):
     # 3x the springs' limit still runs).
     scene = jc.Scene.diametral("A", bond_damping="explicit")
     limit = jc.simulate(tess, scene, max_displacement=1e-4, progress=False).dt_limit
-    res = jc.simulate(tess, scene, jc.Params(sigma_n=1e6, sigma_t=1e6), dt=3 * limit,
-                      force_dt=True, max_displacement=1e-2, stop_after_peak=None, records_per_chunk=4,
-                      progress=False)
+    with pytest.warns(UserWarning, match=r"is 3x the explicit stability limit .* may be wrong"):
+        res = jc.simulate(tess, scene, jc.Params(sigma_n=1e6, sigma_t=1e6), dt=3 * limit,
+                          force_dt=True, max_displacement=1e-2, stop_after_peak=None, records_per_chunk=4,
+                          progress=False)
     assert res.status.startswith("diverged: ") and " not finite at step " in res.status
     assert len(res.time) >= 1  # what was recorded until then comes back
     step = int(res.status.rsplit(" ", 1)[1])

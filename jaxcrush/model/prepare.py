@@ -3,6 +3,8 @@ move it to the device."""
 
 from __future__ import annotations
 
+import warnings
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -89,6 +91,11 @@ def choose_dt(dt, dt_safety: float, limit: float, force_dt: bool = False) -> flo
             f"dt={dt:.4g} is above the explicit stability limit {limit:.4g} (by a factor "
             f"{dt / limit:.3g}); use dt <= {limit:.4g} or pass force_dt=True"
         )
+    if dt > limit:
+        # An unstable explicit step need not blow up: it can run to a normal end, wrong.
+        warnings.warn(f"dt={dt:.4g} is {dt / limit:.3g}x the explicit stability limit {limit:.4g} "
+                      "(force_dt=True): the results may be wrong without any sign of divergence; the "
+                      "result's dt and dt_limit record it", stacklevel=3)
     return float(dt)
 
 
