@@ -190,6 +190,7 @@ def test_rigid_motion_creates_no_bond_force(mode):
         assert np.abs(force).max() < 1e-15 and np.abs(torque).max() < 1e-15
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("mode", ["points", "energy"])
 def test_uniaxial_tension_patch_test(mode):
     """k_t = k_n: the tangent stiffness of the bonds, solved with the two end slabs pulled

@@ -66,6 +66,7 @@ def test_fuzzed_configs_are_accepted_or_refused_with_a_value_error(raw):
     assert expand(cfg)
 
 
+@pytest.mark.slow
 def test_sweep_interrupted_then_resumed(tmp_path):
     cfg = parse_config(SMALL)
     out = tmp_path / "s.h5"
@@ -90,6 +91,7 @@ def test_sweep_interrupted_then_resumed(tmp_path):
     assert members["m00003"].label == {"cells": 24, "alpha_deg": 30.0, "seed": 1}
 
 
+@pytest.mark.slow
 def test_sweep_in_worker_processes_interrupted(tmp_path):
     # Ctrl-C in the parent (here: raised by its log) stops the workers; what the parent
     # stored stays, and no worker outlives the sweep.

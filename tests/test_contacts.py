@@ -75,6 +75,7 @@ def test_stack_under_gravity_carries_the_weight_above():
     np.testing.assert_allclose(np.asarray(state.velocity), 0.0, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_residual_converges():
     # The grain falling onto the bottom wall at 1e-4: the relative impulse change falls
     # about as 1/K (docs/model.md section 6: a poor stopping test) and the overlap at the end of
@@ -110,6 +111,7 @@ def _impact_velocities(case, solver):
     return np.concatenate([np.ravel(state.velocity), np.ravel(state.angular_velocity)])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case, agree, gain", [("A", 1e-3, 0.1), ("B", 0.05, 0.8)])
 def test_chebyshev_acceleration_converges_to_the_same_solution_faster_than_jacobi(case, agree, gain):
     # The same solution as APGD after 20000 iterations (frictionless: APGD itself moves by
@@ -153,6 +155,7 @@ def test_compliant_stack_settles_on_the_spring_overlaps():
     np.testing.assert_allclose(np.asarray(state.velocity), 0.0, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_stiff_compliant_contacts_recover_the_rigid_model():
     tess = jc.tessellate_cylinder(120, seed=3)
     forces = {}

@@ -21,6 +21,7 @@ def small():
     return jc.tessellate_cylinder(200, seed=2)
 
 
+@pytest.mark.slow
 def test_quasi_static_phase_top_and_bottom_forces_agree(small):
     res = jc.simulate(small, jc.Scene.diametral("A"), max_displacement=1.5e-3, progress=False)
     broken = res.broken_count.sum(axis=1)
@@ -36,6 +37,7 @@ def test_quasi_static_phase_top_and_bottom_forces_agree(small):
     assert res.max_penetration.max() < 1e-4 * 1.0  # well below the wall travel
 
 
+@pytest.mark.slow
 def test_momentum_and_energy_bookkeeping(small):
     # Energy-consistent bonds: work = kinetic + elastic + dissipated, to the integrator's
     # error. Linear momentum = the walls' total impulse, for either bond model.
@@ -59,6 +61,7 @@ def test_momentum_and_energy_bookkeeping(small):
             assert abs(w - ke - el - dis) < 1e-3 * w
 
 
+@pytest.mark.slow
 def test_implicit_dashpots_follow_the_explicit_curve_at_a_larger_step(small):
     # The dashpots only damp the transients: in the quasi-static phase the implicit variant,
     # at its ~6x larger step, must give the explicit scheme's force-displacement curve.
@@ -124,6 +127,7 @@ def test_diametral_failure_pattern_n500():
     assert side[0] * side[1] < 0, side
 
 
+@pytest.mark.slow
 def test_vmap_over_padded_tessellations_equals_single_runs():
     scene = jc.Scene.diametral("A")
     tessellations = [jc.tessellate_cylinder(60, seed=1), jc.tessellate_cylinder(80, seed=2)]
@@ -147,6 +151,7 @@ def test_vmap_over_padded_tessellations_equals_single_runs():
             np.testing.assert_allclose(records[key][i], value, rtol=rtol, atol=atol, err_msg=key)
 
 
+@pytest.mark.slow
 def test_forward_derivative_of_fmax_is_finite(small):
     scene = jc.Scene.diametral("A")
     model, params, _ = prepare(small, scene)

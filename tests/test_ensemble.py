@@ -22,6 +22,7 @@ sys.path.insert(0, str(WORKER.parent))
 from _ensemble_worker import CONTROL, max_difference, members, pool_work  # noqa: E402
 
 
+@pytest.mark.slow
 def test_members_equal_their_single_runs():
     # Three tessellations of different sizes (padded to common capacities) and three
     # contact angles (one program: the walls live in the model), vmapped together.
@@ -36,6 +37,7 @@ def test_members_equal_their_single_runs():
     assert max_difference(results, ms) < 1e-11
 
 
+@pytest.mark.slow
 def test_members_of_the_regular_model_equal_their_single_runs_to_1e_12():
     # With compliant contacts and Jacobi the dynamics does not amplify round-off (see
     # jaxcrush/run/gradients.py): the same members, padded and vmapped, equal their single runs
@@ -47,6 +49,7 @@ def test_members_of_the_regular_model_equal_their_single_runs_to_1e_12():
     assert max_difference(results, ms) < 1e-12
 
 
+@pytest.mark.slow
 def test_sharded_over_two_host_devices_equals_single_runs():
     out = subprocess.run([sys.executable, str(WORKER), "2", "2"], capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr[-3000:]
@@ -55,6 +58,7 @@ def test_sharded_over_two_host_devices_equals_single_runs():
     assert report["difference"] < 1e-11
 
 
+@pytest.mark.slow
 def test_two_processes_on_localhost_equal_single_runs():
     # jax.distributed with the coordinator on 127.0.0.1: one CPU device per process, the
     # member axis sharded over both, every process builds every member and gets every result.
@@ -71,6 +75,7 @@ def test_two_processes_on_localhost_equal_single_runs():
     assert report["statuses"] == ["max steps"] * 3 and report["difference"] < 1e-11
 
 
+@pytest.mark.slow
 def test_worker_processes_equal_the_in_process_run():
     # Two spawned workers, each pinned to a core, take the batches as they become free; the
     # same programs (capacities, time step, batch length) as in this process.
@@ -115,6 +120,7 @@ def test_results_come_back_in_order_and_as_they_finish():
     assert results[0].dt == results[1].dt and results[0].compile_time == results[1].compile_time > 0
 
 
+@pytest.mark.slow
 def test_members_of_very_different_sizes_get_separate_programs():
     # Within 1.5x of a class's smallest grain members share a program (padded); a grain 2x
     # larger would impose its capacities and its smaller time step on the small ones.

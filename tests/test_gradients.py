@@ -31,6 +31,7 @@ def grain():
     return jc.tessellate_cylinder(40, seed=0)
 
 
+@pytest.mark.slow
 def test_smooth_model_approaches_the_brittle_one(grain):
     brittle = jc.simulate(grain, jc.Scene.diametral("A"), progress=False)
     smooth = jc.Scene.diametral("A", bond_breakage="smooth")
@@ -40,6 +41,7 @@ def test_smooth_model_approaches_the_brittle_one(grain):
     assert gaps[0] > 0.05 * brittle.fmax and gaps[1] < 0.5 * gaps[0], gaps
 
 
+@pytest.mark.slow
 def test_forward_reverse_and_ensemble_agree(grain):
     scene = jc.Scene.diametral("A", **SMOOTH)
     other = jc.tessellate_cylinder(32, seed=1)
@@ -88,6 +90,7 @@ def central_difference(objective, params, name, rel=1e-7):
     return (hi - lo) / (2 * rel * value)
 
 
+@pytest.mark.slow
 @pytest.mark.xdist_group("gradients200")
 @pytest.mark.parametrize("name", WRT)
 def test_derivatives_match_central_differences(sensitivity200, name):
@@ -103,6 +106,7 @@ def test_derivatives_match_central_differences(sensitivity200, name):
     assert fwd.grad[name] == pytest.approx(fd, rel=1e-3), name
 
 
+@pytest.mark.slow
 @pytest.mark.xdist_group("gradients200")
 def test_friction_between_cells_derivative(grain200):
     """Case B's cell friction on case A's bonds: the first 40 records (the rise of the force)."""
@@ -115,6 +119,7 @@ def test_friction_between_cells_derivative(grain200):
     assert fwd.grad["mu_cells"] == pytest.approx(fd, rel=1e-3)
 
 
+@pytest.mark.slow
 @pytest.mark.xdist_group("gradients200")
 def test_per_bond_map_peaks_where_the_crack_starts(grain200, sensitivity200):
     objective, fwd, rev = sensitivity200
@@ -130,6 +135,7 @@ def test_per_bond_map_peaks_where_the_crack_starts(grain200, sensitivity200):
     assert len(set(top) & set(first)) >= 4, (top, first)
 
 
+@pytest.mark.slow
 def test_implicit_solver_derivative(grain):
     """``Solver(derivative="implicit")``: the linearised contact problem at each solve's last
     iterate. Its forward and reverse modes are one linear map and its transpose; against
@@ -160,6 +166,7 @@ def test_implicit_solver_derivative(grain):
         assert s.grad[k] == pytest.approx(fd, rel=5e-4), k
 
 
+@pytest.mark.slow
 def test_scaling_identities():
     """Quasi-statically Fmax is homogeneous of degree 1 in the strengths and of degree 0 in
     the stiffnesses. A box pressed on its faces keeps the model homogeneous (a cylinder's

@@ -35,7 +35,9 @@ def test_notebook_is_paired(script):
     assert cells == code_cells(script.read_text()), f"run: jupytext --sync {script.name}"
 
 
-@pytest.mark.parametrize("script", SCRIPTS, ids=lambda p: p.stem)
+# The sensitivity notebook differentiates whole runs: the slow tier.
+@pytest.mark.parametrize("script", [pytest.param(s, marks=pytest.mark.slow) if s.stem == "03_sensitivity" else s
+                                    for s in SCRIPTS], ids=lambda p: p.stem)
 def test_notebook_runs_small(script, tmp_path, monkeypatch):
     monkeypatch.setenv("JAXCRUSH_SMALL", "1")
     monkeypatch.chdir(tmp_path)

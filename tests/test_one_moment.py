@@ -54,6 +54,7 @@ def test_a_run_describes_the_moment_it_stopped(tess, tmp_path):
     check_one_moment(tess, scene, res, tmp_path)
 
 
+@pytest.mark.slow
 def test_an_ensemble_member_describes_the_moment_it_stopped(tess, tmp_path):
     scenes = [jc.Scene.diametral("A"), jc.Scene.three_contacts(0.5, "A")]
     results = jc.simulate_ensemble([jc.Member(tess, s) for s in scenes], batch_size=2, **CONTROL)

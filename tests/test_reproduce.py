@@ -19,6 +19,7 @@ def study():
                      max_displacement=4e-3)
 
 
+@pytest.mark.slow
 def test_study_runs_every_scene(study):
     kinds = [(r.kind, r.case, round(math.degrees(r.alpha)), r.shift) for r in study.runs]
     for case in ("A", "B"):
@@ -34,6 +35,7 @@ def test_study_runs_every_scene(study):
         assert np.isfinite(r.fmax) and r.fmax > 0
 
 
+@pytest.mark.slow
 def test_every_claim_gets_a_verdict_with_evidence(study):
     claims = evaluate_claims(study)
     assert [c[0] for c in claims] == list(range(1, len(CLAIMS) + 1)) == list(range(1, 14))
@@ -44,6 +46,7 @@ def test_every_claim_gets_a_verdict_with_evidence(study):
     assert all(c[3] != "not run" for c in claims), [c for c in claims if c[3] == "not run"]
 
 
+@pytest.mark.slow
 def test_reproduce_command_writes_report_and_figures(tmp_path, capsys):
     out = tmp_path / "rep"
     # One process: the worker-process default of the command line is tested with sweep
@@ -57,6 +60,7 @@ def test_reproduce_command_writes_report_and_figures(tmp_path, capsys):
         assert (out / name).stat().st_size > 1000
 
 
+@pytest.mark.slow
 def test_saved_study_loads_back_and_redraws_the_same_report(study, tmp_path):
     study.command = "jaxcrush reproduce --cells 40"
     first = write_report(study, tmp_path / "a")
@@ -73,6 +77,7 @@ def test_saved_study_loads_back_and_redraws_the_same_report(study, tmp_path):
         Study.load(tmp_path / "bad.npz")
 
 
+@pytest.mark.slow
 def test_size_sweep_takes_the_study_N_from_the_alpha_sweep(study):
     sizes = sorted(r.n_cells for r in study.size_sweep())
     assert sizes == [20, 25, 30, 40]

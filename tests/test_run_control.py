@@ -18,6 +18,7 @@ def test_dt_above_the_limit_is_refused_with_the_limit_named(tess):
         jc.simulate(tess, jc.Scene.diametral("A"), dt=2.0 * res.dt_limit, progress=False)
 
 
+@pytest.mark.slow
 def test_divergence_stops_the_run_and_keeps_the_records(tess):
     # Unbreakable bonds at 3x the stability limit: the explicit bond update blows up (with
     # case A's default implicit dashpots, critically damped at the end-of-step velocities,
@@ -46,6 +47,7 @@ def test_stops_at_the_displacement_or_after_the_peak(tess):
     assert res.top_displacement[-1] > res.delta_crit
 
 
+@pytest.mark.slow
 def test_float32_follows_float64(tess):
     kw = dict(max_displacement=1.2e-3, stop_after_peak=None, progress=False)
     r64 = jc.simulate(tess, jc.Scene.diametral("A"), **kw)

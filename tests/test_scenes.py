@@ -111,6 +111,7 @@ def test_gaps_in_units_of_zeta0_convert_to_d():
         jc.Wall("top", (0, -1, 0), moving=True, gap=1.0, gap_unit="zeta0")
 
 
+@pytest.mark.slow
 def test_a_shift_in_zeta0_runs_the_unshifted_scene_first():
     """zeta0 is the unshifted run's delta_crit, found by simulate and, once per grain, by
     simulate_ensemble; the shifted laterals carry nothing until the grain reaches them."""

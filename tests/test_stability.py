@@ -12,6 +12,7 @@ from stability import cases, run_case  # noqa: E402
 CASES = cases()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", list(CASES))
 def test_extreme_case_is_stable_or_refused(name):
     row = run_case(60, *CASES[name], steps=200)

@@ -112,6 +112,7 @@ def test_foreign_corrupt_and_newer_files_are_refused(tmp_path, stored):
         read_store(tmp_path / "missing.h5")
 
 
+@pytest.mark.slow
 def test_killed_run_resumes_to_the_uninterrupted_result(tmp_path):
     ckpt = tmp_path / "run.ckpt.h5"
     proc = subprocess.Popen([sys.executable, str(WORKER), "run", str(ckpt)])
@@ -140,6 +141,7 @@ def test_killed_run_resumes_to_the_uninterrupted_result(tmp_path):
         jc.simulate(tess, jc.Scene.diametral("A"), checkpoint=ckpt, progress=False)
 
 
+@pytest.mark.slow
 def test_shifted_scene_checkpoints_both_runs_and_a_finished_one_replays(tmp_path):
     # Gaps in units of zeta0: the unshifted run that defines zeta0 gets its own checkpoint
     # beside the main one, and both are saved at the end, so rerunning steps nothing.
