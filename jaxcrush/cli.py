@@ -262,6 +262,16 @@ def _rotation_matrices(rotvec: np.ndarray) -> np.ndarray:
     return Rotation.from_rotvec(rotvec).as_matrix()
 
 
+def _add_run_arguments(parser) -> None:
+    """The grain and run options of ``run`` and ``info``."""
+    parser.add_argument("--cells", type=int, default=DEFAULT_CELLS, help="number of Voronoi cells")
+    parser.add_argument("--seed", type=int, default=0, help="random seed of the tessellation")
+    parser.add_argument("--case", choices=["A", "B"], default="A", help="the paper's material case")
+    parser.add_argument("--dtype", choices=["float64", "float32"], default="float64", help="floating-point precision")
+    parser.add_argument("--max-displacement", type=float, default=RunControl.max_displacement,
+                        help="stop after this top-wall travel (units of d)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The command line's parser: one subcommand per job."""
     parser = argparse.ArgumentParser(prog="jaxcrush", description=__doc__)
@@ -270,12 +280,7 @@ def build_parser() -> argparse.ArgumentParser:
     # Every option's help shows its default.
     sub.add_parser = functools.partial(sub.add_parser, formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     run = sub.add_parser("run", help="the default job: a diametral crushing test of the default grain")
-    run.add_argument("--cells", type=int, default=DEFAULT_CELLS, help="number of Voronoi cells")
-    run.add_argument("--seed", type=int, default=0, help="random seed of the tessellation")
-    run.add_argument("--case", choices=["A", "B"], default="A", help="the paper's material case")
-    run.add_argument("--dtype", choices=["float64", "float32"], default="float64", help="floating-point precision")
-    run.add_argument("--max-displacement", type=float, default=RunControl.max_displacement,
-                     help="stop after this top-wall travel (units of d)")
+    _add_run_arguments(run)
     run.add_argument("--out", default="out", help="output directory")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=_cmd_run)
@@ -305,12 +310,7 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--out", default="export", help="output directory")
     ex.set_defaults(func=_cmd_export)
     inf = sub.add_parser("info", help="the grain, dt, steps, memory and run-time estimate of a run, before it")
-    inf.add_argument("--cells", type=int, default=DEFAULT_CELLS, help="number of Voronoi cells")
-    inf.add_argument("--seed", type=int, default=0, help="random seed of the tessellation")
-    inf.add_argument("--case", choices=["A", "B"], default="A", help="the paper's material case")
-    inf.add_argument("--dtype", choices=["float64", "float32"], default="float64", help="floating-point precision")
-    inf.add_argument("--max-displacement", type=float, default=RunControl.max_displacement,
-                     help="the run's top-wall travel (units of d)")
+    _add_run_arguments(inf)
     inf.set_defaults(func=_cmd_info)
     rep = sub.add_parser("reproduce", help="the paper's numerical study: figures and report.md with a "
                                            "verdict per claim")
