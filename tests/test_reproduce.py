@@ -3,6 +3,7 @@ not the physics (that needs N in the thousands: docs/reproduction/)."""
 
 import dataclasses
 import math
+import pathlib
 
 import numpy as np
 import pytest
@@ -94,3 +95,16 @@ def test_size_sweep_takes_the_study_N_from_the_alpha_sweep(study):
 def test_bad_study_arguments_are_refused(kwargs, match):
     with pytest.raises(ValueError, match=match):
         run_study(log=lambda *_: None, **kwargs)
+
+
+def test_the_committed_study_redraws_its_committed_verdicts(tmp_path):
+    # Fast: no run, the claims and the report from the saved study of docs/reproduction/.
+    committed = pathlib.Path(__file__).parent.parent / "docs" / "reproduction"
+    assert main(["reproduce", "--study", str(committed / "study.npz"), "--out", str(tmp_path)]) == 0
+
+    def verdicts(path):
+        return [line for line in path.read_text().splitlines() if line.endswith("** |")]
+
+    assert len(verdicts(tmp_path / "report.md")) == 13
+    assert verdicts(tmp_path / "report.md") == verdicts(committed / "report.md")
+    assert [verdict for *_, verdict in evaluate_claims(Study.load(committed / "study.npz"))].count("pass") == 7
