@@ -11,7 +11,7 @@ from .._scene import Scene
 from ..dynamics.scan import run_records
 from ..dynamics.state import initial_state
 from ..grain.tessellation import tessellate_cylinder
-from ..model.prepare import cast_params, prepare
+from ..model.prepare import DT_SAFETY, cast_params, prepare
 
 __all__ = ["describe"]
 
@@ -47,7 +47,7 @@ def describe(cells: int, seed: int, case: str, dtype: str, max_displacement: flo
         f"(tessellated in {t_tess:.2f} s)",
         f"scene: diametral, case {case}, {dtype}; {points} contact points "
         f"({int(np.asarray(model.wall_mask).sum())} on the walls)",
-        f"dt = {info['dt']:.4g} (0.9 x the stability limit {info['dt_limit']:.4g}); up to {steps} steps to "
+        f"dt = {info['dt']:.4g} ({DT_SAFETY:g} x the stability limit {info['dt_limit']:.4g}); up to {steps} steps to "
         f"{max_displacement:g} d (a run usually stops at the force drop, at about half of that)",
         f"memory: model {_nbytes(model) / 2**20:.1f} MiB, state {_nbytes(state) / 2**20:.1f} MiB on "
         f"{jax.devices()[0].platform}",
