@@ -99,7 +99,10 @@ def _project_step(scene, data, impulses):
     """The projected Jacobi map: every point's projected step from the velocities of
     ``impulses``; its fixed points solve the contact problem."""
     contacts = data["contacts"]
-    u = relative_velocities(data["model"], contacts, _velocities(data, impulses))
+    # Materialised: left to XLA, the relative velocities (gathers and frame products) are
+    # fused into each of their consumers in the update and recomputed there, several times
+    # per iteration (benchmarks/RESULTS.md, "Solver iteration cost").
+    u = jax.lax.optimization_barrier(relative_velocities(data["model"], contacts, _velocities(data, impulses)))
     new = (
         _local_update(impulses[0], u[0], data["face_bias"], data["face_active"], contacts.face_rho, data["mu_cells"],
                       scene.cell_friction, contacts.face_compliance),
@@ -119,9 +122,9 @@ def _method(scene, data, apply, start, primal=True):
     solver = scene.solver
     if solver.method == "jacobi":
         def advance(state):
-            return {"p": apply(state["p"]), "prev": state["p"]}
+            return {"p": apply(state["p"])}
 
-        return advance, {"p": start, "prev": start}
+        return advance, {"p": start}
     one = jnp.ones((), data["v6_free"].dtype)
     if solver.method == "chebyshev":
         # Chebyshev semi-iteration on the projected Jacobi map J: P_k+1 = proj(omega_k+1
@@ -144,10 +147,10 @@ def _method(scene, data, apply, start, primal=True):
             omega = jnp.where(k < solver.delay, 1.0,
                               jnp.where(k == solver.delay, 2.0 / (2.0 - rho2), 4.0 / (4.0 - rho2 * omega)))
             jac = apply(state["p"])
-            new = tuple(admissible(omega * (a - b) + b, j) for j, (a, b) in enumerate(zip(jac, state["prev"])))
-            return {"p": new, "prev": state["p"], "k": k + 1, "omega": omega}
+            new = tuple(admissible(omega * (a - b) + b, j) for j, (a, b) in enumerate(zip(jac, state["last"])))
+            return {"p": new, "last": state["p"], "k": k + 1, "omega": omega}
 
-        return advance, {"p": start, "prev": start, "k": jnp.zeros((), jnp.int32), "omega": one}
+        return advance, {"p": start, "last": start, "k": jnp.zeros((), jnp.int32), "omega": one}
 
     # Nesterov-accelerated projected gradient with gradient restart (O'Donoghue and
     # Candes): the step from the extrapolated point y, momentum dropped wherever the step
@@ -166,9 +169,9 @@ def _method(scene, data, apply, start, primal=True):
             return n + jnp.where(turn, 0.0, beta) * (n - p)
 
         y = tuple(extrapolate(n, p, y) for n, p, y in zip(new, state["p"], state["y"]))
-        return {"p": new, "prev": state["p"], "y": y, "t": t_next}
+        return {"p": new, "y": y, "t": t_next}
 
-    return advance, {"p": start, "prev": start, "y": start, "t": one}
+    return advance, {"p": start, "y": start, "t": one}
 
 
 def _iterate(scene, data, start, remat):
@@ -181,27 +184,30 @@ def _iterate(scene, data, start, remat):
         advance = jax.checkpoint(advance)
     tiny = jnp.finfo(data["v6_free"].dtype).tiny
 
-    def residual(state):
-        change = sum(jnp.sum((n - p) ** 2) for n, p in zip(state["p"], state["prev"]))
-        size = sum(jnp.sum(n**2) for n in state["p"])
+    def residual(new, old):
+        change = sum(jnp.sum((n - p) ** 2) for n, p in zip(new["p"], old["p"]))
+        size = sum(jnp.sum(n**2) for n in new["p"])
         return jnp.sqrt(change / (size + tiny))
 
     tol = scene.solver.tol
     if tol > 0:
         # Freeze once converged: the loop keeps its fixed length (vmap, reverse mode).
         def body(_, carry):
-            state, done, iters = carry
+            state, done, iters, res = carry
             new = advance(state)
+            res = jnp.where(done, res, residual(new, state))
             state = jax.tree_util.tree_map(lambda a, b: jnp.where(done, b, a), new, state)
-            return state, done | (residual(new) <= tol), iters + jnp.where(done, 0, 1)
+            return state, done | (res <= tol), iters + jnp.where(done, 0, 1), res
 
-        carry = (state, jnp.zeros((), bool), jnp.zeros((), jnp.int32))
-        state, _, iters = jax.lax.fori_loop(0, scene.solver.max_iter, body, carry)
-    else:
-        # A fixed number of iterations: no per-iteration reductions for a stopping test.
-        state = jax.lax.fori_loop(0, scene.solver.max_iter, lambda _, st: advance(st), state)
-        iters = jnp.asarray(scene.solver.max_iter, jnp.int32)
-    return state["p"], iters, residual(state)
+        carry = (state, jnp.zeros((), bool), jnp.zeros((), jnp.int32), jnp.zeros((), data["v6_free"].dtype))
+        state, _, iters, res = jax.lax.fori_loop(0, scene.solver.max_iter, body, carry)
+        return state["p"], iters, res
+    # A fixed number of iterations: no per-iteration reductions for a stopping test, and the
+    # last iteration apart, so that the loop does not carry (and copy) the previous iterate
+    # only for the residual.
+    state = jax.lax.fori_loop(0, scene.solver.max_iter - 1, lambda _, st: advance(st), state)
+    new = advance(state)
+    return new["p"], jnp.asarray(scene.solver.max_iter, jnp.int32), residual(new, state)
 
 
 def _implicit(scene):

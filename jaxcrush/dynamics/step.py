@@ -29,7 +29,7 @@ from .dashpots import dashpot_rows
 from .solver import solve_contacts
 from .state import State
 
-__all__ = ["StepInfo", "step", "world_tensor"]
+__all__ = ["Posed", "StepInfo", "pose", "step", "world_tensor"]
 
 
 @pytree_dataclass
@@ -55,12 +55,38 @@ def _drift(state_u, state_q, v, w, h):
     return state_u + h * v, rot.integrate(state_q, w, h)
 
 
-def step(scene, model, params, state: State, remat: bool = False):
-    """Advance ``state`` by one time step ``model.dt``; returns ``(state, StepInfo)``.
-    ``remat``: checkpoint the contact solver's iterations (for reverse mode)."""
+@pytree_dataclass
+class Posed:
+    """The contact problem of one step, posed at the middle configuration (steps 1-3 of the
+    module docstring before the solve): ``contacts``, the free velocities ``v_free`` and
+    ``w_free [n, 3]``, the world-frame ``inv_inertia`` (rows, components ``[n]``), the warm
+    start ``start`` (impulses, as ``solve_contacts`` takes them), and what the rest of the step
+    needs from the bonds: the middle configuration ``disp_m [n, 3]``, ``rot_m [n, 4]``, the
+    bond forces ``force`` and ``torque [n, 3]``, ``intact``, ``broken_now``, ``mode`` ``[b]``,
+    ``damping_power``, ``released`` (scalars) and ``damage [b]``."""
+
+    contacts: object
+    v_free: jnp.ndarray
+    w_free: jnp.ndarray
+    inv_inertia: tuple
+    start: tuple
+    disp_m: jnp.ndarray
+    rot_m: jnp.ndarray
+    force: jnp.ndarray
+    torque: jnp.ndarray
+    intact: jnp.ndarray
+    broken_now: jnp.ndarray
+    mode: jnp.ndarray
+    damping_power: jnp.ndarray
+    released: jnp.ndarray
+    damage: jnp.ndarray
+
+
+def pose(scene, model, params, state: State) -> Posed:
+    """Steps 1-3 of the module docstring up to the contact solve: the drift to the middle
+    configuration, the bonds there and the contact problem of the step."""
     dt = model.dt
     theta = scene.theta
-    n_walls = len(scene.walls)
     v, w = state.velocity, state.angular_velocity
 
     disp_m, rot_m = _drift(state.displacement, state.rotation, v, w, (1.0 - theta) * dt)
@@ -93,8 +119,23 @@ def step(scene, model, params, state: State, remat: bool = False):
         start = start + (state.bond_impulse,)
     if not scene.solver.warm_start:
         start = tuple(jnp.zeros_like(s) for s in start)
+    return Posed(contacts=contacts, v_free=v_free, w_free=w_free, inv_inertia=inv_inertia, start=start,
+                 disp_m=disp_m, rot_m=rot_m, force=force, torque=torque, intact=intact, broken_now=broken_now,
+                 mode=mode, damping_power=damping_power, released=released, damage=damage)
+
+
+def step(scene, model, params, state: State, remat: bool = False):
+    """Advance ``state`` by one time step ``model.dt``; returns ``(state, StepInfo)``.
+    ``remat``: checkpoint the contact solver's iterations (for reverse mode)."""
+    dt = model.dt
+    theta = scene.theta
+    n_walls = len(scene.walls)
+    v, w = state.velocity, state.angular_velocity
+    posed = pose(scene, model, params, state)
+    contacts, disp_m, rot_m = posed.contacts, posed.disp_m, posed.rot_m
+    force, torque, intact, damage = posed.force, posed.torque, posed.intact, posed.damage
     impulses, v_new, w_new, iters, res = solve_contacts(
-        model, contacts, params, scene, v_free, w_free, inv_inertia, start, dt, remat
+        model, contacts, params, scene, posed.v_free, posed.w_free, posed.inv_inertia, posed.start, dt, remat
     )
     pf, pw = impulses[:2]
 
@@ -136,14 +177,14 @@ def step(scene, model, params, state: State, remat: bool = False):
         angular_velocity=w_new,
         bond_intact=intact,
         bond_damage=damage,
-        bond_break_step=jnp.where(broken_now, state.step, state.bond_break_step),
-        bond_break_mode=jnp.where(broken_now, mode, state.bond_break_mode),
+        bond_break_step=jnp.where(posed.broken_now, state.step, state.bond_break_step),
+        bond_break_mode=jnp.where(posed.broken_now, posed.mode, state.bond_break_mode),
         face_impulse=pf,
         wall_impulse=pw,
         bond_impulse=impulses[2] if len(impulses) > 2 else state.bond_impulse,
         step=state.step + 1,
         work=state.work + work,
-        dissipated=state.dissipated + dt * damping_power + contact_loss + released,
+        dissipated=state.dissipated + dt * posed.damping_power + contact_loss + posed.released,
         bad_step=jnp.where(new_bad, state.step, state.bad_step),
         bad_quantity=jnp.where(new_bad, first_bad, state.bad_quantity),
     )

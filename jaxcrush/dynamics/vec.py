@@ -16,6 +16,7 @@ tuples (``join`` stacks them back). Why tuples:
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 __all__ = ["parts", "rows", "join", "each", "at", "add", "sub", "scale", "dot", "cross", "matvec", "matmul",
@@ -100,7 +101,8 @@ def matmul(a, b) -> tuple:
 def sum_axis(x, axis: int):
     """The sum of an array over a small ``axis``, as a chain of additions."""
     axis = axis % x.ndim
-    terms = [jnp.take(x, i, axis=axis) for i in range(x.shape[axis])]
+    # Static slices: ``jnp.take`` would add a bounds test (a select) to every term.
+    terms = [jax.lax.index_in_dim(x, i, axis, keepdims=False) for i in range(x.shape[axis])]
     total = terms[0]
     for term in terms[1:]:
         total = total + term

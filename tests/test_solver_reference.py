@@ -1,0 +1,188 @@
+"""The contact solver's iterations against a slow dense float64 reference.
+
+The reference builds the contact Jacobian H ``[rows, 6 n]`` and the inverse mass matrix of the
+cells explicitly (numpy, row by row) and iterates the documented maps on them: the projected
+Jacobi map ``J(P) = proj_K(P - rho (H v(P) + b))`` with ``v(P) = v_free + M^-1 H^T P``, and
+APGD with its per-point gradient restart (``dynamics.solver``). The device solver must give
+the same impulses after a few dozen iterations to round-off: whatever layout, fusion or
+reduction order the kernels use, they compute this.
+"""
+
+import dataclasses
+
+import jax
+import numpy as np
+import pytest
+
+import jaxcrush as jc
+from jaxcrush.dynamics import vec
+from jaxcrush.dynamics.scan import run_records
+from jaxcrush.dynamics.solver import solve_contacts
+from jaxcrush.dynamics.state import initial_state
+from jaxcrush.dynamics.step import pose
+from jaxcrush.model.prepare import prepare
+
+ITERATIONS = 40
+
+
+def _posed(case, alpha_deg=60.0, steps=40, **scene_changes):
+    tess = jc.tessellate_cylinder(30, seed=3)
+    scene = jc.Scene.three_contacts(np.deg2rad(alpha_deg), case, **scene_changes)
+    model, params, _ = prepare(tess, scene)
+    state = initial_state(model, scene)
+    # Load the grain for a while so that contacts are closed, sticking and slipping.
+    state, _ = run_records(scene, model, params, state, 1, steps)
+    posed = jax.jit(pose, static_argnums=0)(scene, model, params, state)
+    return scene, model, params, posed
+
+
+def _rows(model, contacts):
+    """Dense rows of the contact Jacobian: a list of groups (face, wall, bond), each
+    ``[m, points, 6 n]`` (``m`` frame rows per point) with the points' offsets ``[m, points]``."""
+    n = model.mass.shape[0]
+    p, q = np.asarray(model.bond_cells[:, 0]), np.asarray(model.bond_cells[:, 1])
+    a = lambda x: np.asarray(x)  # noqa: E731
+    groups = []
+    frame, ang = contacts.face_frame, contacts.face_ang
+    b, k = a(contacts.face_gap).shape
+    h = np.zeros((len(frame), b, k, 6 * n))
+    for m in range(len(frame)):
+        for i in range(3):
+            e = a(frame[m][i])[:, None] * np.ones((1, k))
+            for f in range(b):
+                h[m, f, :, 6 * q[f] + i] += e[f]
+                h[m, f, :, 6 * p[f] + i] -= e[f]
+                h[m, f, :, 6 * q[f] + 3 + i] += a(ang[1][m][i])[f]
+                h[m, f, :, 6 * p[f] + 3 + i] -= a(ang[0][m][i])[f]
+    groups.append((h.reshape(len(frame), b * k, 6 * n), np.zeros((len(frame), b * k))))
+    c = np.asarray(model.wall_cell)
+    w = c.shape[0]
+    h = np.zeros((len(contacts.wall_frame), w, 6 * n))
+    for m in range(len(contacts.wall_frame)):
+        for i in range(3):
+            h[m, np.arange(w), 6 * c + i] = a(contacts.wall_frame[m][i])
+            h[m, np.arange(w), 6 * c + 3 + i] = a(contacts.wall_ang[m][i])
+    offset = np.zeros((len(contacts.wall_frame), w))
+    offset[0] = -a(contacts.wall_speed)
+    groups.append((h, offset))
+    if contacts.dashpots is not None:
+        d = contacts.dashpots
+        h = np.zeros((len(d.frame), b, 6 * n))
+        for m in range(len(d.frame)):
+            for i in range(3):
+                h[m, np.arange(b), 6 * q + i] += a(d.frame[m][i])
+                h[m, np.arange(b), 6 * p + i] -= a(d.frame[m][i])
+                h[m, np.arange(b), 6 * q + 3 + i] += a(d.ang[1][m][i])
+                h[m, np.arange(b), 6 * p + 3 + i] -= a(d.ang[0][m][i])
+        groups.append((h, np.zeros((len(d.frame), b))))
+    return groups
+
+
+def _inverse_mass(model, inv_inertia):
+    n = model.mass.shape[0]
+    minv = np.zeros((6 * n, 6 * n))
+    rows = np.stack([np.stack([np.asarray(x) for x in row], axis=-1) for row in vec.rows(inv_inertia)], axis=-2)
+    for c in range(n):
+        minv[6 * c:6 * c + 3, 6 * c:6 * c + 3] = np.eye(3) / float(model.mass[c])
+        minv[6 * c + 3:6 * c + 6, 6 * c + 3:6 * c + 6] = rows[c]
+    return minv
+
+
+def _cone(x, mu):
+    """Projection of ``x [3, points]`` onto ``{|x_t| <= mu x_n}``, point by point."""
+    out = np.zeros_like(x)
+    for j in range(x.shape[1]):
+        xn, xt = x[0, j], x[1:, j]
+        nt = np.linalg.norm(xt)
+        if nt <= mu * xn:
+            out[:, j] = x[:, j]
+        elif mu * nt <= -xn:
+            out[:, j] = 0.0
+        else:
+            side = (xn + mu * nt) / (1.0 + mu * mu)
+            out[0, j] = side
+            out[1:, j] = mu * side * xt / nt
+    return out
+
+
+def reference_solve(scene, model, params, posed, method, iterations):
+    """The impulses after ``iterations`` of ``method`` ("jacobi" or "apgd") from the warm
+    start, computed on the dense operators (the "gap" contact law)."""
+    contacts = posed.contacts
+    groups = _rows(model, contacts)
+    minv = _inverse_mass(model, posed.inv_inertia)
+    v_free = np.concatenate([np.asarray(posed.v_free), np.asarray(posed.w_free)], axis=1).ravel()
+    theta_dt = scene.theta * float(model.dt)
+    beta_c = scene.contact_correction
+
+    def bias(g):
+        return (np.maximum(g, 0.0) + beta_c * np.minimum(g, 0.0)) / theta_dt
+
+    b_, k_ = np.asarray(contacts.face_gap).shape
+    flat = lambda x: np.asarray(x).reshape(np.asarray(x).shape[0], -1) if np.ndim(x) > 1 else np.asarray(x)  # noqa: E731
+    mask = [np.asarray(contacts.face_mask).ravel(), np.asarray(contacts.wall_mask)]
+    rho = [np.broadcast_to(np.asarray(contacts.face_rho), (b_, k_)).ravel(), np.asarray(contacts.wall_rho)]
+    gap_bias = [bias(np.asarray(contacts.face_gap).ravel()), bias(np.asarray(contacts.wall_gap))]
+    mu = [float(params.mu_cells), float(params.mu_walls)]
+    friction = [scene.cell_friction, scene.wall_friction]
+    compliance = [None if contacts.face_compliance is None else np.asarray(contacts.face_compliance).ravel(), None]
+    start = [np.asarray(posed.start[0]).reshape(-1, b_ * k_), np.asarray(posed.start[1])] + [
+        np.asarray(s) for s in posed.start[2:]]
+    start = [np.where(mask[j], start[j], 0.0) for j in range(2)] + start[2:]
+
+    def jacobi_map(imp):
+        v = v_free + minv @ sum(np.einsum("mpr,mp->r", h, x) for (h, _), x in zip(groups, imp))
+        u = [np.einsum("mpr,r->mp", h, v) + off for h, off in groups]
+        new = []
+        for j in range(2):
+            un = u[j][0] + gap_bias[j]
+            if compliance[j] is not None:
+                un = un + compliance[j] * imp[j][0]
+            if friction[j]:
+                slip = np.linalg.norm(u[j][1:], axis=0)
+                x = np.concatenate([(imp[j][0] - rho[j] * (un + mu[j] * slip))[None], imp[j][1:] - rho[j] * u[j][1:]])
+                out = _cone(x, mu[j])
+            else:
+                out = np.maximum(imp[j][0] - rho[j] * un, 0.0)[None]
+            new.append(np.where(mask[j], out, 0.0))
+        if len(imp) > 2:
+            d = contacts.dashpots
+            q_new = imp[2] - np.asarray(d.rho) * u[2] - np.asarray(d.decay) * imp[2]
+            new.append(np.where(np.asarray(d.mask), q_new, 0.0))
+        return new
+
+    if method == "jacobi":
+        p = start
+        for _ in range(iterations):
+            p = jacobi_map(p)
+        return p
+    p, y, t = start, start, 1.0
+    for _ in range(iterations):
+        new = jacobi_map(y)
+        t_next = 0.5 * (1.0 + np.sqrt(1.0 + 4.0 * t * t))
+        beta = (t - 1.0) / t_next
+        turn = [np.sum((yy - nn) * (nn - pp), axis=0) > 0 for nn, pp, yy in zip(new, p, y)]
+        y = [nn + np.where(tt, 0.0, beta) * (nn - pp) for nn, pp, tt in zip(new, p, turn)]
+        p, t = new, t_next
+    return p
+
+
+@pytest.mark.parametrize("case, method, changes", [
+    ("B", "apgd", {}),
+    ("B", "jacobi", {}),
+    ("A", "apgd", {}),  # implicit dashpots: the bond rows of the same solve
+    ("A", "jacobi", {"bond_damping": "explicit"}),
+    ("B", "apgd", {"contact_stiffness": 5.0}),
+])
+def test_solver_iterates_match_the_dense_reference(case, method, changes):
+    scene, model, params, posed = _posed(case, **changes)
+    scene = scene.replace(solver=dataclasses.replace(scene.solver, method=method, max_iter=ITERATIONS, tol=0.0))
+    solve = jax.jit(lambda *a: solve_contacts(*a[:3], scene, *a[3:], model.dt)[0])
+    got = solve(model, posed.contacts, params, posed.v_free, posed.w_free, posed.inv_inertia, posed.start)
+    want = reference_solve(scene, model, params, posed, method, ITERATIONS)
+    assert float(np.abs(np.asarray(got[1])).max()) > 0, "no wall contact carries load: the test sees nothing"
+    for j, (g, w) in enumerate(zip(got, want)):
+        g = np.asarray(g).reshape(w.shape)
+        scale = np.abs(w).max()
+        assert scale > 0
+        np.testing.assert_allclose(g, w, rtol=0, atol=1e-11 * scale, err_msg=f"impulse group {j}")
