@@ -1,0 +1,181 @@
+"""The cost of one contact-solver iteration: ns per contact point and iteration, what the
+compiled loop does per iteration, and the share of a step outside the solve.
+
+    python benchmarks/solver_cost.py [--sizes 500 2000 5000] [--cases A B]
+                                     [--dtypes float64 float32] [--methods apgd jacobi]
+                                     [--iterations 100] [--profile] [--json out.jsonl]
+
+For each size, case, dtype and method: the three-contact scene (alpha = 60 deg, the case's
+default damping and solver) is loaded for 50 steps (50 iterations each) so that contacts are
+closed, sticking and slipping; the contact problem of the next step is posed once
+(``dynamics.step.pose``) and solved with ``K + 1`` and with 1 iteration, compiled apart and
+timed as medians of 5 runs: the difference over K is one iteration. From the optimised HLO of
+the solve: the operations of the loop body (fusions, copies, scatters: one pass over memory
+each) and the bytes they write per iteration. ``--profile`` adds the five costliest
+operations of the body (XLA's own per-operation timings, ``jax.profiler``). Last, one full
+step at the default iteration count (s per step) against one step with a single
+iteration: the share of a step outside the solve.
+Pin the process to one core (``taskset -c 0``) for the per-core figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import dataclasses
+import glob
+import json
+import re
+import shutil
+import tempfile
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import jaxcrush as jc
+from jaxcrush.dynamics.scan import run_records
+from jaxcrush.dynamics.solver import solve_contacts
+from jaxcrush.dynamics.state import initial_state
+from jaxcrush.dynamics.step import pose
+from jaxcrush.model.prepare import prepare
+
+from _machine import describe_machine
+
+ALPHA_DEG = 60.0
+LOAD_STEPS = 50
+_SKIP = ("get-tuple-element", "parameter", "constant", "bitcast", "tuple")
+
+
+def _median_seconds(f, args, repeats=5):
+    jax.block_until_ready(f(*args))
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(f(*args))
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
+def _bytes(shape_text):
+    sizes = {"f64": 8, "f32": 4, "s32": 4, "s64": 8, "pred": 1, "u32": 4, "u8": 1}
+    total = 0
+    for dtype, dims in re.findall(r"(f64|f32|s32|s64|pred|u32|u8)\[([\d,]*)\]", shape_text):
+        total += sizes[dtype] * int(np.prod([int(d) for d in dims.split(",") if d] or [1]))
+    return total
+
+
+def loop_body_ops(hlo_text):
+    """``[(name, opcode, output bytes)]`` of the biggest while-loop body in optimised HLO."""
+    bodies = set(re.findall(r"while\([^\n]*?body=%([\w.\-]+)", hlo_text))
+    best = []
+    for body in bodies:
+        start = hlo_text.index("%" + body + " ")
+        comp = hlo_text[start:hlo_text.index("\n}\n", start)]
+        ops = []
+        for line in comp.split("\n")[1:]:
+            m = re.match(r"\s*(?:ROOT )?%([\w.\-]+) = (.+?) ([a-z][\w\-]*)\(", line)
+            if m and m.group(3) not in _SKIP:
+                ops.append((m.group(1), m.group(3), _bytes(re.sub(r"\{[^}]*\}", "", m.group(2)))))
+        if len(ops) > len(best):
+            best = ops
+    return best
+
+
+def _profile(f, args, ops, iterations, points):
+    """The five costliest loop-body operations, ns per point and iteration each."""
+    names = {name for name, _, _ in ops}
+    folder = tempfile.mkdtemp()
+    try:
+        with jax.profiler.trace(folder):
+            for _ in range(3):
+                jax.block_until_ready(f(*args))
+        data = jax.profiler.ProfileData.from_file(glob.glob(f"{folder}/**/*.xplane.pb", recursive=True)[0])
+        total = collections.Counter()
+        for plane in data.planes:
+            for line in plane.lines:
+                for event in line.events:
+                    if event.name in names:
+                        total[event.name] += event.duration_ns
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+    return [(name, t / 3 / iterations / points) for name, t in total.most_common(5)]
+
+
+def measure(tess, case, dtype, method, iterations, profile):
+    scene = jc.Scene.three_contacts(np.deg2rad(ALPHA_DEG), case, dtype=dtype)
+    scene = scene.replace(solver=dataclasses.replace(scene.solver, method=method))
+    model, params, _ = prepare(tess, scene)
+    params = jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.dtype(dtype)), params)
+    state = initial_state(model, scene)
+    loading = scene.replace(solver=dataclasses.replace(scene.solver, max_iter=50))
+    state, _ = run_records(loading, model, params, state, 1, LOAD_STEPS)
+    posed = jax.jit(pose, static_argnums=0)(scene, model, params, state)
+    args = (model, posed.contacts, params, posed.v_free, posed.w_free, posed.inv_inertia, posed.start)
+    points = int(np.asarray(model.face_mask).sum() + np.asarray(model.wall_mask).sum())
+
+    def solver_of(k):
+        sc = scene.replace(solver=dataclasses.replace(scene.solver, max_iter=k, tol=0.0))
+        return jax.jit(lambda m, c, p, vf, wf, ii, st: solve_contacts(m, c, p, sc, vf, wf, ii, st, m.dt))
+
+    long, short = solver_of(iterations + 1), solver_of(1)
+    per_iteration = (_median_seconds(long, args) - _median_seconds(short, args)) / iterations
+    ops = loop_body_ops(long.lower(*args).compile().as_text())
+    row = dict(n=tess.n_cells, case=case, dtype=dtype, method=method, contact_points=points,
+               ms_per_iteration=1e3 * per_iteration, ns_per_point_iteration=1e9 * per_iteration / points,
+               body_ops=len(ops), body_fusions=sum(op == "fusion" for _, op, _ in ops),
+               body_copies=sum(op == "copy" for _, op, _ in ops),
+               body_bytes_written=sum(b for _, _, b in ops))
+    row["bytes_written_per_point"] = row["body_bytes_written"] / points
+    if profile:
+        row["costliest"] = _profile(long, args, ops, iterations, points)
+    # Steps at the scene's iteration count and at one iteration: the rest of the step (bonds,
+    # contact geometry, bookkeeping) is the second less one iteration.
+    def step_seconds(sc):
+        run = run_records.lower(sc, model, params, state, 1, 2).compile()
+        return _median_seconds(lambda s: run(model, params, s), (state,), repeats=3) / 2
+
+    row["s_per_step"] = step_seconds(scene)
+    rest = step_seconds(scene.replace(solver=dataclasses.replace(scene.solver, max_iter=1))) - per_iteration
+    row["iterations_per_step"] = scene.solver.max_iter
+    row["outside_solve"] = max(rest, 0.0) / row["s_per_step"]
+    return row
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--sizes", type=int, nargs="+", default=[500, 2000])
+    ap.add_argument("--cases", nargs="+", default=["A", "B"])
+    ap.add_argument("--dtypes", nargs="+", default=["float64", "float32"])
+    ap.add_argument("--methods", nargs="+", default=["apgd"])
+    ap.add_argument("--iterations", type=int, default=100, help="K: the long solve runs K + 1 iterations")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--profile", action="store_true", help="the five costliest loop-body operations")
+    ap.add_argument("--json", default=None, help="append one JSON line per row to this file")
+    args = ap.parse_args()
+    print(describe_machine())
+    print("| N | case | dtype | method | contact points | ms per iteration | ns per point and iteration "
+          "| loop-body ops (fusions, copies) | bytes written per point and iteration | s per step "
+          "(iterations) | outside the solve |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for n in args.sizes:
+        tess = jc.tessellate_cylinder(n, seed=args.seed)
+        for case in args.cases:
+            for dtype in args.dtypes:
+                for method in args.methods:
+                    row = measure(tess, case, dtype, method, args.iterations, args.profile)
+                    print(f"| {n} | {case} | {dtype} | {method} | {row['contact_points']} | "
+                          f"{row['ms_per_iteration']:.3f} | {row['ns_per_point_iteration']:.1f} | "
+                          f"{row['body_ops']} ({row['body_fusions']}, {row['body_copies']}) | "
+                          f"{row['bytes_written_per_point']:.0f} | {row['s_per_step']:.3f} "
+                          f"({row['iterations_per_step']}) | {100 * row['outside_solve']:.0f} % |", flush=True)
+                    if args.profile:
+                        print("    costliest: " + ", ".join(f"{name} {ns:.2f} ns" for name, ns in row["costliest"]))
+                    if args.json:
+                        with open(args.json, "a") as f:
+                            f.write(json.dumps(row) + "\n")
+
+
+if __name__ == "__main__":
+    main()
