@@ -3,7 +3,7 @@ compiled loop does per iteration, and the share of a step outside the solve.
 
     python benchmarks/solver_cost.py [--sizes 500 2000 5000] [--cases A B]
                                      [--dtypes float64 float32] [--methods apgd jacobi]
-                                     [--iterations 100] [--profile] [--json out.jsonl]
+                                     [--iterations 100] [--profile] [--reference] [--json out.jsonl]
 
 For each size, case, dtype and method: the three-contact scene (alpha = 60 deg, the case's
 default damping and solver) is loaded for 50 steps (50 iterations each) so that contacts are
@@ -12,7 +12,10 @@ closed, sticking and slipping; the contact problem of the next step is posed onc
 timed as medians of 5 runs: the difference over K is one iteration. From the optimised HLO of
 the solve: the operations of the loop body (fusions, copies, scatters: one pass over memory
 each) and the bytes they write per iteration. ``--profile`` adds the five costliest
-operations of the body (XLA's own per-operation timings, ``jax.profiler``). Last, one full
+operations of the body (XLA's own per-operation timings, ``jax.profiler``). ``--reference``
+times the fused reference loop (``_fused_reference.py``, numba, one thread: two passes per
+iteration) on the same problem, after checking that its impulses equal the JAX solve's
+(largest difference relative to the largest impulse). Last, one full
 step at the default iteration count (s per step) against one step with a single
 iteration: the share of a step outside the solve.
 Pin the process to one core (``taskset -c 0``) for the per-core figures.
@@ -41,6 +44,7 @@ from jaxcrush.dynamics.state import initial_state
 from jaxcrush.dynamics.step import pose
 from jaxcrush.model.prepare import prepare
 
+from _fused_reference import fused_reference
 from _machine import describe_machine
 
 ALPHA_DEG = 60.0
@@ -103,7 +107,7 @@ def _profile(f, args, ops, iterations, points):
     return [(name, t / 3 / iterations / points) for name, t in total.most_common(5)]
 
 
-def measure(tess, case, dtype, method, iterations, profile):
+def measure(tess, case, dtype, method, iterations, profile, reference):
     scene = jc.Scene.three_contacts(np.deg2rad(ALPHA_DEG), case, dtype=dtype)
     scene = scene.replace(solver=dataclasses.replace(scene.solver, method=method))
     model, params, _ = prepare(tess, scene)
@@ -130,6 +134,13 @@ def measure(tess, case, dtype, method, iterations, profile):
     row["bytes_written_per_point"] = row["body_bytes_written"] / points
     if profile:
         row["costliest"] = _profile(long, args, ops, iterations, points)
+    if reference and dtype == "float64":
+        fused = fused_reference(scene, model, params, posed, iterations)
+        if fused is not None:
+            want = long(*args)[0]
+            scale = max(float(np.abs(np.asarray(w)).max()) for w in want)
+            row["reference_difference"] = max(float(np.abs(np.asarray(w) - g).max()) for w, g in zip(want, fused[1])) / scale
+            row["reference_ns_per_point_iteration"] = 1e9 * fused[0] / points
     # Steps at the scene's iteration count and at one iteration: the rest of the step (bonds,
     # contact geometry, bookkeeping) is the second less one iteration.
     def step_seconds(sc):
@@ -152,24 +163,27 @@ def main():
     ap.add_argument("--iterations", type=int, default=100, help="K: the long solve runs K + 1 iterations")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--profile", action="store_true", help="the five costliest loop-body operations")
+    ap.add_argument("--reference", action="store_true", help="the fused reference loop beside (numba, float64)")
     ap.add_argument("--json", default=None, help="append one JSON line per row to this file")
     args = ap.parse_args()
     print(describe_machine())
     print("| N | case | dtype | method | contact points | ms per iteration | ns per point and iteration "
           "| loop-body ops (fusions, copies) | bytes written per point and iteration | s per step "
-          "(iterations) | outside the solve |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+          "(iterations) | outside the solve | fused reference ns (difference) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for n in args.sizes:
         tess = jc.tessellate_cylinder(n, seed=args.seed)
         for case in args.cases:
             for dtype in args.dtypes:
                 for method in args.methods:
-                    row = measure(tess, case, dtype, method, args.iterations, args.profile)
+                    row = measure(tess, case, dtype, method, args.iterations, args.profile, args.reference)
+                    ref = (f"{row['reference_ns_per_point_iteration']:.1f} ({row['reference_difference']:.0e})"
+                           if "reference_difference" in row else "")
                     print(f"| {n} | {case} | {dtype} | {method} | {row['contact_points']} | "
                           f"{row['ms_per_iteration']:.3f} | {row['ns_per_point_iteration']:.1f} | "
                           f"{row['body_ops']} ({row['body_fusions']}, {row['body_copies']}) | "
                           f"{row['bytes_written_per_point']:.0f} | {row['s_per_step']:.3f} "
-                          f"({row['iterations_per_step']}) | {100 * row['outside_solve']:.0f} % |", flush=True)
+                          f"({row['iterations_per_step']}) | {100 * row['outside_solve']:.0f} % | {ref} |", flush=True)
                     if args.profile:
                         print("    costliest: " + ", ".join(f"{name} {ns:.2f} ns" for name, ns in row["costliest"]))
                     if args.json:

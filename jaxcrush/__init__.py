@@ -13,6 +13,7 @@ from ._result import Result, RunControl
 from ._scene import Scene, Solver, Wall, default_bond_damping, default_solver
 from ._version import __version__
 from .dynamics.state import State
+from .dynamics.step import StepInfo
 from .grain.domain import Box, Polytope, Prism
 from .grain.fragments import Fragments, fragments
 from .grain.seeds import random_seeds
@@ -20,6 +21,7 @@ from .grain.tessellation import Tessellation, tessellate, tessellate_cylinder
 from .run.ensemble import Member, simulate_ensemble
 from .run.gradients import EnsembleSensitivity, FmaxObjective, Sensitivity, ensemble_fmax_and_grad, fmax_and_grad
 from .run.simulate import simulate
+from .run.stepping import init, step
 from .study.analysis import classify_pattern, crack_surface, damage_zone_width, percolation
 from .study.study import Study, run_study
 
@@ -35,6 +37,7 @@ __all__ = [
     "ensemble_fmax_and_grad",
     "fmax_and_grad",
     "fragments",
+    "init",
     "percolation",
     "Params",
     "Polytope",
@@ -46,6 +49,7 @@ __all__ = [
     "Scene",
     "Solver",
     "State",
+    "StepInfo",
     "Study",
     "Tessellation",
     "Wall",
@@ -53,6 +57,7 @@ __all__ = [
     "default_solver",
     "simulate",
     "simulate_ensemble",
+    "step",
     "random_seeds",
     "run_study",
     "tessellate",

@@ -58,3 +58,23 @@ ax3.add_collection3d(Poly3DCollection(polygons, facecolor="C3", edgecolor="k", l
 ax3.set(xlim=(-0.5, 0.5), ylim=(-0.5, 0.5), zlim=(-0.25, 0.25), xlabel="x", ylabel="y", zlabel="z")
 print(f"{len(broken)} broken bonds; fragments above 10 % of the mass: "
       f"{jc.fragments(tess, result.bond_break_step < 0).main()}")
+
+# %% [markdown]
+# Your own loop: `jc.init` builds the model, the parameters and the grain at rest, and
+# `jc.step` advances a state by one time step, a pure function to jit, `lax.scan`, vmap or
+# differentiate (here: 50 steps of the diametral test and the top wall's force).
+
+# %%
+import jax
+
+scene = jc.Scene.diametral("A")
+model, params, state = jc.init(tess, scene)
+
+
+def advance(state, _):
+    state, info = jc.step(scene, model, params, state)
+    return state, info.wall_impulse[0] @ model.wall_normal[0] / model.dt
+
+
+state, top_force = jax.jit(lambda s: jax.lax.scan(advance, s, None, length=50))(state)
+print(f"after {int(state.step)} steps of dt = {float(model.dt):.3g}: top-wall force {float(top_force[-1]):.3g}")

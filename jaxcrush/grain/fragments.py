@@ -8,6 +8,8 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
+from .tessellation import Tessellation
+
 __all__ = ["Fragments", "fragments"]
 
 
@@ -28,7 +30,7 @@ class Fragments:
         return int(np.sum(self.mass > threshold))
 
 
-def fragments(tess, intact: np.ndarray) -> Fragments:
+def fragments(tess: Tessellation, intact: np.ndarray) -> Fragments:
     """The fragments of ``tess`` when only the bonds with ``intact [n_bonds]`` hold."""
     intact = np.asarray(intact, bool)
     if intact.shape != (tess.n_faces,):

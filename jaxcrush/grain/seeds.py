@@ -15,7 +15,7 @@ _RSA_JAMMING = 0.38
 _ATTEMPTS_PER_SEED = 200
 
 
-def random_seeds(domain: Polytope, n_cells: int, seed: int = 0, min_distance: float | None = None):
+def random_seeds(domain: Polytope, n_cells: int, seed: int = 0, min_distance: float | None = None) -> np.ndarray:
     """``[n_cells, 3]`` points uniform in ``domain``, reproducible from ``seed``.
 
     With ``min_distance`` the points are placed by random sequential addition: candidates

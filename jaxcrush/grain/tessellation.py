@@ -119,7 +119,7 @@ class Tessellation:
         }
 
 
-def tessellate(seeds, domain: Polytope) -> Tessellation:
+def tessellate(seeds: np.ndarray, domain: Polytope) -> Tessellation:
     """The Voronoi cells of ``seeds [n_cells, 3]`` clipped to the convex ``domain``.
 
     Raises:

@@ -68,8 +68,9 @@ def batch_key(scene: Scene) -> Scene:
     return scene.replace(walls=tuple(Wall(f"wall{i}", (0.0, 0.0, 1.0)) for i in range(len(scene.walls))))
 
 
-def simulate_ensemble(members: Sequence[Member], *, batch_size: int | None = None, devices=None,
-                      dt=None, dt_safety: float = DT_SAFETY, max_displacement: float = RunControl.max_displacement,
+def simulate_ensemble(members: Sequence[Member], *, batch_size: int | None = None,
+                      devices: Sequence[jax.Device] | None = None, dt: float | None = None,
+                      dt_safety: float = DT_SAFETY, max_displacement: float = RunControl.max_displacement,
                       stop_after_peak: float | None = RunControl.stop_after_peak,
                       record_interval: float = RunControl.record_interval,
                       records_per_chunk: int = RunControl.records_per_chunk, max_steps: int | None = None,

@@ -43,18 +43,21 @@ from __future__ import annotations
 
 import dataclasses
 import warnings
+from collections.abc import Sequence
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from .._params import Params, stack_params
+from .._scene import Scene
 from .._result import FIRST_PEAK_DROP, RunControl
 from ..dynamics.scan import run_records
 from ..dynamics.state import initial_state
 from ..model.build import stack_models, to_device
 from ..model.prepare import (DT_SAFETY, cast_params, check_dt_safety, check_loading, choose_dt, host_model,
                              steps_per_record, with_time_step)
+from ..grain.tessellation import Tessellation
 from .ensemble import Member, batch_key, simulate_ensemble
 
 __all__ = ["FmaxObjective", "Sensitivity", "EnsembleSensitivity", "fmax_and_grad", "ensemble_fmax_and_grad",
@@ -228,9 +231,11 @@ def reverse_program(objective: FmaxObjective):
     return jax.value_and_grad(total, has_aux=True)
 
 
-def ensemble_fmax_and_grad(members, wrt=("sigma_n", "k_n", "mu_walls"), mode: str = "forward", per_bond=(),
+def ensemble_fmax_and_grad(members: Sequence[Member], wrt: Sequence[str] = ("sigma_n", "k_n", "mu_walls"),
+                           mode: str = "forward", per_bond: Sequence[str] = (),
                            temperature: float = TEMPERATURE, n_records: int | None = None, stop_after_peak: float = FIRST_PEAK_DROP,
-                           dt=None, record_interval: float = RunControl.record_interval) -> EnsembleSensitivity:
+                           dt: float | None = None, record_interval: float = RunControl.record_interval
+                           ) -> EnsembleSensitivity:
     """The smooth Fmax of every member and its derivatives with respect to ``wrt`` (Params
     fields), vmapped over the members (padded to common capacities), and their means.
 
@@ -281,9 +286,11 @@ def ensemble_fmax_and_grad(members, wrt=("sigma_n", "k_n", "mu_walls"), mode: st
     return EnsembleSensitivity(members=sens, fmax=float(np.mean(value)), grad=mean)
 
 
-def fmax_and_grad(tessellation, scene, params=None, wrt=("sigma_n", "k_n", "mu_walls"), mode: str = "forward",
-                  per_bond=(), temperature: float = TEMPERATURE, n_records: int | None = None,
-                  stop_after_peak: float = FIRST_PEAK_DROP, dt=None, record_interval: float = RunControl.record_interval) -> Sensitivity:
+def fmax_and_grad(tessellation: Tessellation, scene: Scene, params: Params | None = None,
+                  wrt: Sequence[str] = ("sigma_n", "k_n", "mu_walls"), mode: str = "forward",
+                  per_bond: Sequence[str] = (), temperature: float = TEMPERATURE, n_records: int | None = None,
+                  stop_after_peak: float = FIRST_PEAK_DROP, dt: float | None = None,
+                  record_interval: float = RunControl.record_interval) -> Sensitivity:
     """The smooth Fmax of one run and its derivatives with respect to ``wrt`` (Params fields):
     ``ensemble_fmax_and_grad`` of one member (see it for the arguments)."""
     member = Member(tessellation, scene, params)

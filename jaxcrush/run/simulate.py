@@ -4,15 +4,19 @@ checkpoint, and assemble the ``Result``; the two-pass zeta0 logic of gap-shifted
 from __future__ import annotations
 
 import dataclasses
+import os
 import time as _time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._params import Params
+from .._scene import Scene
 from .._result import RECORD_FIELDS, Result, RunControl, rotation_vector
 from ..dynamics.scan import STOP_NAMES, StopRule, run_records
 from ..dynamics.state import BAD_NAMES, initial_state
+from ..grain.tessellation import Tessellation
 from ..model.prepare import (DT_SAFETY, cast_params, check_dt, check_dt_safety, check_inputs, check_loading, prepare,
                              steps_per_record)
 from .checkpoint import beside, fingerprint, load_checkpoint, save_checkpoint
@@ -32,12 +36,13 @@ def zeta0_of(base: Result) -> float:
     return float(base.delta_crit)
 
 
-def simulate(tessellation, scene, params=None, *, dt=None, dt_safety: float = DT_SAFETY, force_dt: bool = False,
+def simulate(tessellation: Tessellation, scene: Scene, params: Params | None = None, *, dt: float | None = None,
+             dt_safety: float = DT_SAFETY, force_dt: bool = False,
              max_displacement: float = RunControl.max_displacement,
              stop_after_peak: float | None = RunControl.stop_after_peak,
              record_interval: float = RunControl.record_interval,
              records_per_chunk: int = RunControl.records_per_chunk, max_steps: int | None = None,
-             progress: bool = True, checkpoint=None, checkpoint_every: int = 10) -> Result:
+             progress: bool = True, checkpoint: str | os.PathLike | None = None, checkpoint_every: int = 10) -> Result:
     """Run one loading test of ``tessellation`` under ``scene`` until a stop criterion.
 
     Ctrl-C (``KeyboardInterrupt``) between or during chunks ends the run cleanly: the result

@@ -9,9 +9,11 @@ from __future__ import annotations
 
 import math
 
+import meshio
 import numpy as np
 
 from ..grain.fragments import Fragments, fragments
+from ..grain.tessellation import Tessellation
 from ..io.export import faces_mesh
 
 __all__ = [
@@ -25,8 +27,8 @@ def broken_before(break_step: np.ndarray, step: int) -> np.ndarray:
     return (break_step >= 0) & (break_step < step)
 
 
-def percolation(tess, break_step: np.ndarray, record_every: int, top_displacement: np.ndarray,
-                threshold: float = 0.1):
+def percolation(tess: Tessellation, break_step: np.ndarray, record_every: int, top_displacement: np.ndarray,
+                threshold: float = 0.1) -> tuple[int | None, float]:
     """The first record at which the crack percolates: two or more fragments each above
     ``threshold`` of the mass. Returns ``(record index, top displacement)`` or ``(None, nan)``.
 
@@ -54,7 +56,7 @@ def percolation(tess, break_step: np.ndarray, record_every: int, top_displacemen
     return lo, float(top_displacement[lo])
 
 
-def crack_surface(tess, break_step: np.ndarray, break_mode: np.ndarray, dt: float):
+def crack_surface(tess: Tessellation, break_step: np.ndarray, break_mode: np.ndarray, dt: float) -> meshio.Mesh:
     """The faces of the broken bonds (exact polygons, in the reference configuration) as a
     meshio mesh with cell data ``face_id``, ``area``, ``break_time`` (the end of the step in
     which the bond broke: step k ends at (k + 1) dt, the records' convention) and
@@ -75,7 +77,7 @@ def _main_crack(tess, frags: Fragments, broken: np.ndarray) -> np.ndarray:
     return broken & (a != b) & ((a < main) | (b < main))
 
 
-def damage_zone_width(tess, broken: np.ndarray, quantile: float = 0.9) -> float:
+def damage_zone_width(tess: Tessellation, broken: np.ndarray, quantile: float = 0.9) -> float:
     """Width of the band around the main crack surface that holds ``quantile`` of the broken
     faces (by area): twice that quantile of the in-section distance from each broken face's
     centroid to the nearest face of the main crack (``_main_crack``). NaN while the grain is
@@ -99,7 +101,7 @@ def _segment_distance(x: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray
     return np.linalg.norm(x - (a + t[:, None] * ab), axis=1)
 
 
-def classify_pattern(tess, broken: np.ndarray, alpha: float | None, band: float = 0.1,
+def classify_pattern(tess: Tessellation, broken: np.ndarray, alpha: float | None, band: float = 0.1,
                      share: float = 0.6) -> str:
     """The crack pattern of the broken bonds ``[n_bonds]`` (a mask), by a geometric rule.
 

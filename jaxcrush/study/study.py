@@ -18,6 +18,7 @@ import os
 import pathlib
 import time
 import zipfile
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -167,8 +168,9 @@ def _scene_alpha(kind, alpha):
     return None if (kind != "four" and alpha == 0) else alpha
 
 
-def run_study(cells: int, replicates: int, alphas=PAPER_ALPHAS, sizes=(), four_alpha=math.pi / 4,
-              cases=("A", "B"), log=print, batch_size: int | None = None, **run_control) -> Study:
+def run_study(cells: int, replicates: int, alphas: Sequence[float] = PAPER_ALPHAS, sizes: Sequence[int] = (),
+              four_alpha: float = math.pi / 4, cases: Sequence[str] = ("A", "B"), log: Callable[[str], None] = print,
+              batch_size: int | None = None, **run_control) -> Study:
     """Run the study; ``sizes`` adds the size sweep (alpha = 0, case A) at those N.
 
     Every run is a member of ``simulate_ensemble`` (``batch_size`` members vmapped together,
