@@ -7,17 +7,20 @@ compiled loop does per iteration, and the share of a step outside the solve.
 
 For each size, case, dtype and method: the three-contact scene (alpha = 60 deg, the case's
 default damping and solver) is loaded for 50 steps (50 iterations each) so that contacts are
-closed, sticking and slipping; the contact problem of the next step is posed once
-(``dynamics.step.pose``) and solved with ``K + 1`` and with 1 iteration, compiled apart and
-timed as medians of 5 runs: the difference over K is one iteration. From the optimised HLO of
-the solve: the operations of the loop body (fusions, copies, scatters: one pass over memory
-each) and the bytes they write per iteration. ``--profile`` adds the five costliest
-operations of the body (XLA's own per-operation timings, ``jax.profiler``). ``--reference``
-times the fused reference loop (``_fused_reference.py``, numba, one thread: two passes per
-iteration) on the same problem, after checking that its impulses equal the JAX solve's
-(largest difference relative to the largest impulse). Last, one full
-step at the default iteration count (s per step) against one step with a single
-iteration: the share of a step outside the solve.
+closed, sticking and slipping; then one step at the scene's iteration count against one with
+a single iteration, compiled apart, medians: the difference over the count less one is one
+iteration, measured inside the step with only the step's public pieces, so that the same
+command times an older tree of the code (``git worktree add /tmp/old REV;
+PYTHONPATH=/tmp/old python benchmarks/solver_cost.py``). Where the tree has
+``dynamics.step.pose``, the solve alone too (``K + 1`` against 1 iterations, medians of 5), on
+the posed problem of the next step. From the optimised HLO of the step: the operations of the solver's loop body (fusions,
+copies, scatters: one pass over memory each) and the bytes they write per iteration.
+``--profile`` adds the five costliest operations of the body (XLA's own per-operation timings,
+``jax.profiler``). ``--reference`` times the fused reference loop (``_fused_reference.py``,
+numba, one thread: two passes per iteration) on the posed problem, after checking that its
+impulses equal the JAX solve's (largest difference relative to the largest impulse). The step at the
+default count gives the s per step, and the one-iteration step less one iteration the share of
+a step outside the solve.
 Pin the process to one core (``taskset -c 0``) for the per-core figures.
 """
 
@@ -41,7 +44,11 @@ import jaxcrush as jc
 from jaxcrush.dynamics.scan import run_records
 from jaxcrush.dynamics.solver import solve_contacts
 from jaxcrush.dynamics.state import initial_state
-from jaxcrush.dynamics.step import pose
+
+try:  # the posed problem of a step (since 2026-12-18); older trees are timed by whole steps only
+    from jaxcrush.dynamics.step import pose
+except ImportError:
+    pose = None
 from jaxcrush.model.prepare import prepare
 
 from _fused_reference import fused_reference
@@ -71,12 +78,15 @@ def _bytes(shape_text):
 
 
 def loop_body_ops(hlo_text):
-    """``[(name, opcode, output bytes)]`` of the biggest while-loop body in optimised HLO."""
+    """``[(name, opcode, output bytes)]`` of the biggest innermost while-loop body (one with no
+    loop inside: the solver's iterations) in optimised HLO."""
     bodies = set(re.findall(r"while\([^\n]*?body=%([\w.\-]+)", hlo_text))
     best = []
     for body in bodies:
         start = hlo_text.index("%" + body + " ")
         comp = hlo_text[start:hlo_text.index("\n}\n", start)]
+        if " while(" in comp:
+            continue
         ops = []
         for line in comp.split("\n")[1:]:
             m = re.match(r"\s*(?:ROOT )?%([\w.\-]+) = (.+?) ([a-z][\w\-]*)\(", line)
@@ -115,42 +125,57 @@ def measure(tess, case, dtype, method, iterations, profile, reference):
     state = initial_state(model, scene)
     loading = scene.replace(solver=dataclasses.replace(scene.solver, max_iter=50))
     state, _ = run_records(loading, model, params, state, 1, LOAD_STEPS)
-    posed = jax.jit(pose, static_argnums=0)(scene, model, params, state)
-    args = (model, posed.contacts, params, posed.v_free, posed.w_free, posed.inv_inertia, posed.start)
     points = int(np.asarray(model.face_mask).sum() + np.asarray(model.wall_mask).sum())
 
-    def solver_of(k):
-        sc = scene.replace(solver=dataclasses.replace(scene.solver, max_iter=k, tol=0.0))
-        return jax.jit(lambda m, c, p, vf, wf, ii, st: solve_contacts(m, c, p, sc, vf, wf, ii, st, m.dt))
+    def with_iterations(k):
+        return scene.replace(solver=dataclasses.replace(scene.solver, max_iter=k, tol=0.0))
 
-    long, short = solver_of(iterations + 1), solver_of(1)
-    per_iteration = (_median_seconds(long, args) - _median_seconds(short, args)) / iterations
-    ops = loop_body_ops(long.lower(*args).compile().as_text())
+    def one_step(k):
+        return run_records.lower(with_iterations(k), model, params, state, 1, 1).compile()
+
+    def step_seconds(program, repeats=5):
+        return _median_seconds(lambda s: program(model, params, s), (state,), repeats=repeats)
+
+    # One step at the scene's iteration count against one with 1: the iteration within a
+    # whole step. (Only the step's public pieces: this runs against older trees of the code.)
+    k = scene.solver.max_iter
+    long = one_step(k)
+    step_s, one_s = step_seconds(long, repeats=3), step_seconds(one_step(1))
+    per_step_iteration = (step_s - one_s) / (k - 1)
+    ops = loop_body_ops(long.as_text())
     row = dict(n=tess.n_cells, case=case, dtype=dtype, method=method, contact_points=points,
-               ms_per_iteration=1e3 * per_iteration, ns_per_point_iteration=1e9 * per_iteration / points,
+               ms_per_iteration=1e3 * per_step_iteration, ns_per_point_iteration=1e9 * per_step_iteration / points,
                body_ops=len(ops), body_fusions=sum(op == "fusion" for _, op, _ in ops),
                body_copies=sum(op == "copy" for _, op, _ in ops),
                body_bytes_written=sum(b for _, _, b in ops))
     row["bytes_written_per_point"] = row["body_bytes_written"] / points
     if profile:
-        row["costliest"] = _profile(long, args, ops, iterations, points)
-    if reference and dtype == "float64":
-        fused = fused_reference(scene, model, params, posed, iterations)
-        if fused is not None:
-            want = long(*args)[0]
-            scale = max(float(np.abs(np.asarray(w)).max()) for w in want)
-            row["reference_difference"] = max(float(np.abs(np.asarray(w) - g).max()) for w, g in zip(want, fused[1])) / scale
-            row["reference_ns_per_point_iteration"] = 1e9 * fused[0] / points
-    # Steps at the scene's iteration count and at one iteration: the rest of the step (bonds,
-    # contact geometry, bookkeeping) is the second less one iteration.
-    def step_seconds(sc):
-        run = run_records.lower(sc, model, params, state, 1, 2).compile()
-        return _median_seconds(lambda s: run(model, params, s), (state,), repeats=3) / 2
+        row["costliest"] = _profile(lambda s: long(model, params, s), (state,), ops, k, points)
+    if pose is not None:
+        # The solve alone, on the posed problem of the next step.
+        posed = jax.jit(pose, static_argnums=0)(scene, model, params, state)
+        args = (model, posed.contacts, params, posed.v_free, posed.w_free, posed.inv_inertia, posed.start)
 
-    row["s_per_step"] = step_seconds(scene)
-    rest = step_seconds(scene.replace(solver=dataclasses.replace(scene.solver, max_iter=1))) - per_iteration
-    row["iterations_per_step"] = scene.solver.max_iter
-    row["outside_solve"] = max(rest, 0.0) / row["s_per_step"]
+        def solver_of(k):
+            sc = with_iterations(k)
+            return jax.jit(lambda m, c, p, vf, wf, ii, st: solve_contacts(m, c, p, sc, vf, wf, ii, st, m.dt))
+
+        solve_long = solver_of(iterations + 1)
+        per_iteration = (_median_seconds(solve_long, args) - _median_seconds(solver_of(1), args)) / iterations
+        row["solve_ns_per_point_iteration"] = 1e9 * per_iteration / points
+        if reference and dtype == "float64":
+            fused = fused_reference(scene, model, params, posed, iterations)
+            if fused is not None:
+                want = solve_long(*args)[0]
+                scale = max(float(np.abs(np.asarray(w)).max()) for w in want)
+                row["reference_difference"] = max(float(np.abs(np.asarray(w) - g).max())
+                                                  for w, g in zip(want, fused[1])) / scale
+                row["reference_ns_per_point_iteration"] = 1e9 * fused[0] / points
+    # The rest of a step (bonds, contact geometry, bookkeeping): a one-iteration step less
+    # one iteration.
+    row["s_per_step"] = step_s
+    row["iterations_per_step"] = k
+    row["outside_solve"] = max(one_s - per_step_iteration, 0.0) / step_s
     return row
 
 
@@ -160,7 +185,7 @@ def main():
     ap.add_argument("--cases", nargs="+", default=["A", "B"])
     ap.add_argument("--dtypes", nargs="+", default=["float64", "float32"])
     ap.add_argument("--methods", nargs="+", default=["apgd"])
-    ap.add_argument("--iterations", type=int, default=100, help="K: the long solve runs K + 1 iterations")
+    ap.add_argument("--iterations", type=int, default=100, help="K: the posed solve runs K + 1 iterations")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--profile", action="store_true", help="the five costliest loop-body operations")
     ap.add_argument("--reference", action="store_true", help="the fused reference loop beside (numba, float64)")
@@ -168,6 +193,7 @@ def main():
     args = ap.parse_args()
     print(describe_machine())
     print("| N | case | dtype | method | contact points | ms per iteration | ns per point and iteration "
+          "(in a step / the solve alone) "
           "| loop-body ops (fusions, copies) | bytes written per point and iteration | s per step "
           "(iterations) | outside the solve | fused reference ns (difference) |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
@@ -180,7 +206,8 @@ def main():
                     ref = (f"{row['reference_ns_per_point_iteration']:.1f} ({row['reference_difference']:.0e})"
                            if "reference_difference" in row else "")
                     print(f"| {n} | {case} | {dtype} | {method} | {row['contact_points']} | "
-                          f"{row['ms_per_iteration']:.3f} | {row['ns_per_point_iteration']:.1f} | "
+                          f"{row['ms_per_iteration']:.3f} | {row['ns_per_point_iteration']:.1f} / "
+                          f"{row.get('solve_ns_per_point_iteration', float('nan')):.1f} | "
                           f"{row['body_ops']} ({row['body_fusions']}, {row['body_copies']}) | "
                           f"{row['bytes_written_per_point']:.0f} | {row['s_per_step']:.3f} "
                           f"({row['iterations_per_step']}) | {100 * row['outside_solve']:.0f} % | {ref} |", flush=True)

@@ -7,6 +7,8 @@ import math
 
 import numpy as np
 
+from ._checks import check_integer, check_real
+
 __all__ = ["Result", "RunControl", "RECORD_FIELDS", "FIRST_PEAK_DROP", "rotation_vector"]
 
 # The first peak of a loading force (the paper's Fmax, crack initiation): its running maximum
@@ -45,16 +47,11 @@ class RunControl:
     max_steps: int | None = None
 
     def __post_init__(self):
-        if not (np.isfinite(self.max_displacement) and self.max_displacement > 0):
-            raise ValueError(f"max_displacement must be a finite number > 0, got {self.max_displacement!r}")
-        if self.stop_after_peak is not None and not (0 < self.stop_after_peak < 1):
-            raise ValueError(f"stop_after_peak must lie in (0, 1) or be None, got {self.stop_after_peak!r}")
-        if not (np.isfinite(self.record_interval) and self.record_interval > 0):
-            raise ValueError(f"record_interval must be a finite number > 0, got {self.record_interval!r}")
-        if not (isinstance(self.records_per_chunk, int) and self.records_per_chunk >= 1):
-            raise ValueError(f"records_per_chunk must be an integer >= 1, got {self.records_per_chunk!r}")
-        if self.max_steps is not None and not (isinstance(self.max_steps, int) and self.max_steps >= 1):
-            raise ValueError(f"max_steps must be None or an integer >= 1, got {self.max_steps!r}")
+        check_real("max_displacement", self.max_displacement, low=0.0)
+        check_real("stop_after_peak", self.stop_after_peak, low=0.0, high=1.0, none=True)
+        check_real("record_interval", self.record_interval, low=0.0)
+        check_integer("records_per_chunk", self.records_per_chunk, 1)
+        check_integer("max_steps", self.max_steps, 1, none=True)
 
 
 @dataclasses.dataclass

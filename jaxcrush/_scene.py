@@ -10,6 +10,8 @@ from __future__ import annotations
 import dataclasses
 import math
 
+from ._checks import check_integer, check_real
+
 __all__ = ["Wall", "Solver", "Scene", "default_bond_damping", "default_solver", "DEFAULT_ITERATIONS"]
 
 _CASES = ("A", "B")
@@ -116,16 +118,11 @@ class Solver:
             raise ValueError(f"solver derivative must be one of {_DERIVATIVES}, got {self.derivative!r}")
         if self.relaxation is None:
             object.__setattr__(self, "relaxation", 1.9 if self.method == "jacobi" else 1.0)
-        if not (isinstance(self.max_iter, int) and self.max_iter >= 1):
-            raise ValueError(f"solver max_iter must be an integer >= 1, got {self.max_iter!r}")
-        if not (math.isfinite(self.tol) and self.tol >= 0):
-            raise ValueError(f"solver tol must be a finite number >= 0, got {self.tol!r}")
-        if not (0 < self.relaxation < 2):
-            raise ValueError(f"solver relaxation must lie in (0, 2), got {self.relaxation!r}")
-        if not (0 < self.spectral_radius < 1):
-            raise ValueError(f"solver spectral_radius must lie in (0, 1), got {self.spectral_radius!r}")
-        if not (isinstance(self.delay, int) and self.delay >= 0):
-            raise ValueError(f"solver delay must be an integer >= 0, got {self.delay!r}")
+        check_integer("solver max_iter", self.max_iter, 1)
+        check_real("solver tol", self.tol, low=0.0, low_open=False)
+        check_real("solver relaxation", self.relaxation, low=0.0, high=2.0)
+        check_real("solver spectral_radius", self.spectral_radius, low=0.0, high=1.0)
+        check_integer("solver delay", self.delay, 0)
 
 
 @dataclasses.dataclass(frozen=True)

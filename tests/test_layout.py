@@ -12,15 +12,16 @@ from jaxcrush.study.config import SCHEMA
 PACKAGE = pathlib.Path(jc.__file__).parent
 
 # Room -> the rooms (and top-level modules) it may import from. Top-level _params, _scene,
-# _result and _version import nothing of the package.
+# _result and _version import nothing of the package but the argument checks (_checks), which
+# import nothing; every room may use the checks.
 ALLOWED = {
-    "_params": set(), "_scene": set(), "_result": set(), "_version": set(),
-    "grain": {"grain"},
+    "_checks": set(), "_params": {"_checks"}, "_scene": {"_checks"}, "_result": {"_checks"}, "_version": set(),
+    "grain": {"grain", "_checks"},
     "dynamics": {"dynamics"},
-    "model": {"model", "grain", "dynamics", "_params", "_scene"},
-    "io": {"io", "grain", "_params", "_scene", "_result", "_version"},
-    "run": {"run", "model", "dynamics", "grain", "io", "_params", "_scene", "_result"},
-    "study": {"study", "run", "model", "grain", "io", "_params", "_scene", "_result", "_version"},
+    "model": {"model", "grain", "dynamics", "_params", "_scene", "_checks"},
+    "io": {"io", "grain", "_params", "_scene", "_result", "_version", "_checks"},
+    "run": {"run", "model", "dynamics", "grain", "io", "_params", "_scene", "_result", "_checks"},
+    "study": {"study", "run", "model", "grain", "io", "_params", "_scene", "_result", "_version", "_checks"},
 }
 
 

@@ -67,7 +67,7 @@ def test_float32_follows_float64(tess):
     (dict(max_steps=0), "max_steps must be None or an integer >= 1"),
     (dict(max_steps=-5), "max_steps must be None or an integer >= 1"),
     (dict(dt=float("nan")), "dt must be"),
-    (dict(dt="0.01"), "dt must be None .* or a finite number > 0, got '0.01'"),
+    (dict(dt="0.01"), "dt must be None or a finite number > 0, got '0.01'"),
     (dict(dt_safety="0.9"), "dt_safety must lie in"),
     (dict(params=jc.Params(sigma_n=-1.0)), "sigma_n"),
     (dict(params=jc.Params(k_t=0.0)), "k_t = 0 but the scene has tangential"),
@@ -104,3 +104,9 @@ def test_arguments_of_the_wrong_kind_are_refused_by_name(tess):
             jc.simulate(*args, progress=False)
     with pytest.raises(ValueError, match="ensemble member 1 must be a jc.Member"):
         jc.simulate_ensemble([jc.Member(tess, scene), (tess, scene)], progress=False)
+
+
+def test_a_record_interval_below_one_step_is_warned_about_and_gives_one_record_per_step(tess):
+    with pytest.warns(UserWarning, match=r"record_interval 1e-09 d is below one time step's wall travel"):
+        res = jc.simulate(tess, jc.Scene.diametral("A"), record_interval=1e-9, max_steps=6, progress=False)
+    assert res.record_every == 1 and len(res.time) == res.steps == 6

@@ -9,6 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._checks import check_real
 from .._params import Params
 from .._scene import Scene
 from ..grain.tessellation import Tessellation
@@ -43,14 +44,12 @@ def prepare_host(tessellation, scene, params=None, *, dt=None, dt_safety: float 
 
 
 def check_dt_safety(dt_safety) -> None:
-    if not (_is_real(dt_safety) and 0 < dt_safety <= 1):
-        raise ValueError(f"dt_safety must lie in (0, 1], got {dt_safety!r}")
+    check_real("dt_safety", dt_safety, low=0.0, high=1.0, high_open=False)
 
 
 def check_dt(dt) -> None:
-    """Refuse a ``dt`` that is neither None nor a finite number > 0 (before any work)."""
-    if dt is not None and not (_is_real(dt) and np.isfinite(dt) and dt > 0):
-        raise ValueError(f"dt must be None (the default step) or a finite number > 0, got {dt!r}")
+    """Refuse a ``dt`` that is neither None (the default step) nor a finite number > 0 (before any work)."""
+    check_real("dt", dt, low=0.0, none=True)
 
 
 def check_inputs(tessellation, scene, params) -> None:
@@ -62,10 +61,6 @@ def check_inputs(tessellation, scene, params) -> None:
         raise ValueError(f"scene must be a Scene (jc.Scene.diametral, ...), got {type(scene).__name__}")
     if params is not None and not isinstance(params, Params):
         raise ValueError(f"params must be a Params or None (the case's), got {type(params).__name__}")
-
-
-def _is_real(x) -> bool:
-    return isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, bool)
 
 
 def host_model(tessellation, scene, params=None):
@@ -126,5 +121,11 @@ def check_loading(scene) -> int:
 
 
 def steps_per_record(record_interval: float, velocity: float, dt: float) -> int:
-    """Steps between records: the loading wall travels ``record_interval`` (at least 1 step)."""
-    return max(1, int(round(record_interval / (velocity * dt))))
+    """Steps between records: the loading wall travels ``record_interval`` (at least 1 step:
+    an interval below one step's travel is warned about, and the records come once per step)."""
+    travel = velocity * dt
+    if record_interval < 0.5 * travel:
+        warnings.warn(f"record_interval {record_interval:g} d is below one time step's wall travel "
+                      f"({travel:.3g} d at dt = {dt:.3g}): the records come once per step "
+                      f"(every {travel:.3g} d)", stacklevel=3)
+    return max(1, int(round(record_interval / travel)))

@@ -1,0 +1,94 @@
+"""Property-based: generated values of every kind for the run-control, solver and time-step
+arguments are either accepted, exactly when they are in range, or refused with a ValueError
+that names the argument, before any work (no tessellation, model or compilation is made)."""
+
+import math
+import numbers
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import jaxcrush as jc
+from jaxcrush.model.prepare import check_dt, check_dt_safety
+
+VALUES = st.one_of(
+    st.none(), st.booleans(), st.text(max_size=3), st.integers(-10**6, 10**6),
+    st.floats(allow_nan=True, allow_infinity=True), st.floats(min_value=-2.0, max_value=3.0),
+    st.lists(st.floats(0, 1), max_size=2), st.just(np.float32(0.5)), st.just(np.int64(3)), st.just(np.array([1.0])),
+)
+
+
+def _real(x):
+    return isinstance(x, numbers.Real) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def _integer(x, minimum):
+    return isinstance(x, numbers.Integral) and not isinstance(x, bool) and x >= minimum
+
+
+RUN_CONTROL = {
+    "max_displacement": lambda x: _real(x) and x > 0,
+    "stop_after_peak": lambda x: x is None or (_real(x) and 0 < x < 1),
+    "record_interval": lambda x: _real(x) and x > 0,
+    "records_per_chunk": lambda x: _integer(x, 1),
+    "max_steps": lambda x: x is None or _integer(x, 1),
+}
+SOLVER = {
+    "max_iter": lambda x: _integer(x, 1),
+    "tol": lambda x: _real(x) and x >= 0,
+    "relaxation": lambda x: x is None or (_real(x) and 0 < x < 2),
+    "spectral_radius": lambda x: _real(x) and 0 < x < 1,
+    "delay": lambda x: _integer(x, 0),
+}
+
+
+def _accepted_iff_valid(build, name, value, valid):
+    try:
+        build()
+    except ValueError as error:
+        assert not valid, f"{name}={value!r} is in range but was refused: {error}"
+        assert name in str(error), f"the refusal of {name}={value!r} does not name it: {error}"
+    else:
+        assert valid, f"{name}={value!r} is out of range but was accepted"
+
+
+@settings(max_examples=300, deadline=None)
+@given(name=st.sampled_from(sorted(RUN_CONTROL)), value=VALUES)
+def test_run_control_accepts_exactly_the_valid_values(name, value):
+    _accepted_iff_valid(lambda: jc.RunControl(**{name: value}), name, value, RUN_CONTROL[name](value))
+
+
+@settings(max_examples=300, deadline=None)
+@given(name=st.sampled_from(sorted(SOLVER)), value=VALUES)
+def test_solver_accepts_exactly_the_valid_values(name, value):
+    _accepted_iff_valid(lambda: jc.Solver(**{name: value}), name, value, SOLVER[name](value))
+
+
+@settings(max_examples=200, deadline=None)
+@given(value=VALUES)
+def test_time_step_arguments_accept_exactly_the_valid_values(value):
+    _accepted_iff_valid(lambda: check_dt(value), "dt", value, value is None or (_real(value) and value > 0))
+    _accepted_iff_valid(lambda: check_dt_safety(value), "dt_safety", value, _real(value) and 0 < value <= 1)
+
+
+@pytest.fixture(scope="module")
+def grain():
+    return jc.tessellate_cylinder(10, seed=0)
+
+
+@settings(max_examples=40, deadline=None)
+@given(name=st.sampled_from(sorted(RUN_CONTROL)), value=VALUES)
+def test_simulate_refuses_bad_run_control_before_any_work(grain, name, value):
+    if RUN_CONTROL[name](value):
+        return  # a valid value starts a run: the cases above cover acceptance
+    import jaxcrush.run.simulate as simulate_module
+
+    def no_work(*args, **kwargs):
+        raise AssertionError("a model was prepared before the bad argument was refused")
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(simulate_module, "prepare", no_work)
+        with pytest.raises(ValueError, match=name):
+            jc.simulate(grain, jc.Scene.diametral("A"), **{name: value}, progress=False)
