@@ -101,7 +101,7 @@ def _project_step(scene, data, impulses):
     contacts = data["contacts"]
     # Materialised: left to XLA, the relative velocities (gathers and frame products) are
     # fused into each of their consumers in the update and recomputed there, several times
-    # per iteration (benchmarks/RESULTS.md, "Solver iteration cost").
+    # per iteration (benchmarks/RESULTS.md, "Cost of a solver iteration").
     u = jax.lax.optimization_barrier(relative_velocities(data["model"], contacts, _velocities(data, impulses)))
     new = (
         _local_update(impulses[0], u[0], data["face_bias"], data["face_active"], contacts.face_rho, data["mu_cells"],

@@ -25,7 +25,7 @@ from ..dynamics.step import StepInfo
 from ..dynamics.step import step as _step
 from ..grain.tessellation import Tessellation
 from ..model.build import Model
-from ..model.prepare import DT_SAFETY, cast_params, check_dt, check_dt_safety, check_inputs, prepare
+from ..model.prepare import DT_SAFETY, cast_params, prepare
 
 __all__ = ["init", "step"]
 
@@ -35,9 +35,7 @@ def init(tessellation: Tessellation, scene: Scene, params: Params | None = None,
     """``(model, params, state)``: the model on the device in ``scene.dtype`` with its time step
     ``model.dt`` (``dt``, ``dt_safety`` and ``force_dt`` as in ``simulate``), the parameters
     (None: the case's) cast to that dtype, and the grain at rest in its reference configuration."""
-    check_inputs(tessellation, scene, params)
-    check_dt(dt)
-    check_dt_safety(dt_safety)
+    # prepare checks every argument before it builds anything.
     model, params, _ = prepare(tessellation, scene, params, dt=dt, dt_safety=dt_safety, force_dt=force_dt)
     return model, cast_params(params, jnp.dtype(scene.dtype)), initial_state(model, scene)
 
