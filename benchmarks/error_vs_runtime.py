@@ -36,6 +36,7 @@ import re
 import numpy as np
 
 import jaxcrush as jc
+from jaxcrush.model.prepare import DT_SAFETY
 
 from _machine import describe_machine
 
@@ -68,6 +69,17 @@ VARIANTS = {
     "implicit dashpots K=100": ({"bond_damping": "implicit"}, {}),
     "implicit dashpots K=200": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=200)}, {}),
     "implicit dashpots K=300": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=300)}, {}),
+    "implicit dashpots K=500": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=500)}, {}),
+    "implicit dashpots K=1000": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=1000)}, {}),
+    "implicit dashpots K=500 dt/2": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=500)},
+                                     {"dt_safety": DT_SAFETY / 2}),
+    "implicit dashpots K=500 dt/4": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=500)},
+                                     {"dt_safety": DT_SAFETY / 4}),
+    # Round-off alone: the wall speed perturbed in the 12th digit (case B's parameters).
+    "implicit dashpots K=500 V x (1 + 1e-12)": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=500)},
+                                                {"params": jc.Params.for_case("B", velocity=jc.Params.velocity * (1 + 1e-12))}),
+    "apgd K=1000 V x (1 + 1e-12)": ({"solver": jc.Solver(max_iter=1000)},
+                                    {"params": jc.Params.for_case("B", velocity=jc.Params.velocity * (1 + 1e-12))}),
     "compliant contacts kappa=100": ({"contact_stiffness": 100.0}, {}),
     "compliant contacts kappa=1e4": ({"contact_stiffness": 1e4}, {}),
     "float32": ({"dtype": "float32"}, {}),

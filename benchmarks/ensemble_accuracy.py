@@ -1,0 +1,141 @@
+"""Numerical settings judged on an ensemble of replicate tessellations, paired per seed.
+
+    python benchmarks/ensemble_accuracy.py --cells 500 --scene alpha60 --case B --seeds 0 1 2 3 4 \
+        --variants "apgd K=1000" "implicit dashpots K=500" ... --json LOG [--max-displacement 2e-3]
+    python benchmarks/ensemble_accuracy.py --tables-from LOG ... [--reference "apgd K=1000"]
+
+A single run of a frictional scene is chaotic (round-off moves Fmax by several % at N = 80), so
+one seed cannot rank settings. Each (seed, variant) is run once with ``error_vs_runtime.py``'s
+scenes and run control (the variants are its ``VARIANTS``) and logged as one JSON line with its
+curve up to the stop, so that parts run in separate processes (one per core, ``taskset -c K``)
+and a killed run loses only the member in progress (members already in ``--json`` are skipped).
+
+``--tables-from`` pairs every variant with the reference on the same seed and prints, per
+variant: the mean over seeds of the relative Fmax and delta_crit differences with their
+standard error, the largest one, the mean curve L2 difference up to 2 delta_crit, steps and
+wall time per run, and, as the yardsticks, the reference's replicate scatter (standard deviation
+over seeds) and the round-off scatter (the variants named "... V x (1 + 1e-12)": the same
+setting with the wall speed perturbed in the 12th digit, which changes nothing physical).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+
+import numpy as np
+
+import jaxcrush as jc
+
+from _machine import describe_machine
+from error_vs_runtime import SCENES, VARIANTS, broken_by_peak, make_scene
+
+
+def member(tess, alpha, case, name, max_displacement):
+    overrides, kwargs = VARIANTS[name]
+    res = jc.simulate(tess, make_scene(alpha, case, **overrides), max_displacement=max_displacement,
+                      stop_after_peak=0.5, progress=False, **kwargs)
+    return dict(variant=name, fmax=res.fmax, delta_crit=res.delta_crit, steps=res.steps, dt=res.dt,
+                wall_s=res.wall_time, compile_s=res.compile_time, status=res.status,
+                top_displacement=res.top_displacement.tolist(), force=res.wall_normal_force[:, 0].tolist(),
+                broken_by_peak=np.flatnonzero(broken_by_peak(res)).tolist())
+
+
+def run_members(args):
+    log = pathlib.Path(args.json)
+    done = set()
+    if log.exists():
+        done = {(r["cells"], r["scene"], r["case"], r["seed"], r["variant"])
+                for r in map(json.loads, log.read_text().splitlines())}
+    machine = describe_machine().lstrip("# ")
+    print(machine, flush=True)
+    for seed in args.seeds:
+        tess = jc.tessellate_cylinder(args.cells, seed=seed)
+        for name in args.variants:
+            key = (args.cells, args.scene, args.case, seed, name)
+            if key in done:
+                continue
+            row = member(tess, SCENES[args.scene], args.case, name, args.max_displacement)
+            row = dict(cells=args.cells, scene=args.scene, case=args.case, seed=seed, machine=machine, **row)
+            with open(log, "a") as f:
+                f.write(json.dumps(row) + "\n")
+            print(f"seed {seed} {name}: Fmax {row['fmax']:.4e} delta_crit {row['delta_crit']:.3e} "
+                  f"{row['steps']} steps {row['wall_s']:.0f} s {row['status']}", flush=True)
+
+
+def paired(run, ref) -> dict:
+    """Differences of ``run`` from ``ref`` (same seed): Fmax, delta_crit, the loading curve up to
+    2 delta_crit of the reference (or as far as both went), the bonds broken by the peak."""
+    x_ref, f_ref = np.asarray(ref["top_displacement"]), np.asarray(ref["force"])
+    x, f = np.asarray(run["top_displacement"]), np.asarray(run["force"])
+    upto = x_ref <= min(2 * ref["delta_crit"], x[-1], x_ref[-1])
+    g = np.interp(x_ref[upto], x, f)
+    a, b = set(run["broken_by_peak"]), set(ref["broken_by_peak"])
+    return dict(fmax=run["fmax"] / ref["fmax"] - 1, delta=run["delta_crit"] / ref["delta_crit"] - 1,
+                curve=float(np.sqrt(np.sum((g - f_ref[upto]) ** 2) / np.sum(f_ref[upto] ** 2))),
+                broken=len(a ^ b) / max(len(a | b), 1))
+
+
+def mean_se(values) -> str:
+    v = 100 * np.asarray(values)
+    se = v.std(ddof=1) / np.sqrt(len(v)) if len(v) > 1 else float("nan")
+    return f"{v.mean():+.2f} +- {se:.2f} %"
+
+
+def tables(rows, reference) -> str:
+    lines = []
+    for scene in sorted({(r["cells"], r["scene"], r["case"]) for r in rows}):
+        mine = [r for r in rows if (r["cells"], r["scene"], r["case"]) == scene]
+        refs = {r["seed"]: r for r in mine if r["variant"] == reference}
+        if not refs:
+            continue
+        fm = np.array([r["fmax"] for r in refs.values()])
+        dc = np.array([r["delta_crit"] for r in refs.values()])
+        lines += [f"N = {scene[0]}, {scene[1]}, case {scene[2]}; reference {reference!r} on seeds "
+                  f"{sorted(refs)}: Fmax {fm.mean():.4e} (replicate scatter {100 * fm.std(ddof=1) / fm.mean():.1f} %), "
+                  f"delta_crit {dc.mean():.3e} ({100 * dc.std(ddof=1) / dc.mean():.1f} %)"
+                  if len(refs) > 1 else f"N = {scene[0]}, {scene[1]}, case {scene[2]}; reference {reference!r} on seed {sorted(refs)}",
+                  "", "| variant | seeds | Fmax difference | largest | delta_crit difference | largest | curve L2 | "
+                  "broken by the peak differ | steps | s per run | speed-up |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+        for name in dict.fromkeys(r["variant"] for r in mine):
+            runs = [r for r in mine if r["variant"] == name and r["seed"] in refs]
+            if not runs:
+                continue
+            d = [paired(r, refs[r["seed"]]) for r in runs]
+            ref_s = np.mean([refs[r["seed"]]["wall_s"] for r in runs])
+            s = np.mean([r["wall_s"] for r in runs])
+            big = lambda k: 100 * max((x[k] for x in d), key=abs)  # noqa: E731
+            lines.append(f"| {name} | {len(runs)} | {mean_se([x['fmax'] for x in d])} | {big('fmax'):+.2f} % | "
+                         f"{mean_se([x['delta'] for x in d])} | {big('delta'):+.2f} % | "
+                         f"{100 * np.mean([x['curve'] for x in d]):.2f} % | {100 * np.mean([x['broken'] for x in d]):.0f} % | "
+                         f"{np.mean([r['steps'] for r in runs]):.0f} | {s:.0f} | {ref_s / s:.1f} |")
+        lines.append("")
+    machines = sorted({r["machine"] for r in rows})
+    return "\n".join(lines + ["Machines: " + "; ".join(machines)])
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--cells", type=int, default=500)
+    ap.add_argument("--scene", default="alpha60", choices=list(SCENES))
+    ap.add_argument("--case", default="B", choices=["A", "B"])
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+    ap.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=["apgd K=1000"])
+    ap.add_argument("--max-displacement", type=float, default=6e-3,
+                    help="stop here at the latest (d); runs also stop at 50 %% of Fmax after the peak")
+    ap.add_argument("--json", help="the log: one JSON line per member, appended; members in it are skipped")
+    ap.add_argument("--tables-from", nargs="+", help="print the tables from these logs instead of running")
+    ap.add_argument("--reference", default="apgd K=1000", help="the variant the others are paired with")
+    args = ap.parse_args()
+    if args.tables_from:
+        rows = [json.loads(line) for p in args.tables_from for line in pathlib.Path(p).read_text().splitlines()]
+        print(tables(rows, args.reference))
+    elif not args.json:
+        raise SystemExit("--json LOG is needed to run members (or --tables-from LOG to tabulate)")
+    else:
+        run_members(args)
+
+
+if __name__ == "__main__":
+    main()
