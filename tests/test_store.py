@@ -43,6 +43,40 @@ def test_round_trip(tmp_path, stored):
     np.testing.assert_array_equal(m.final["rotation"], res.rotation)
     np.testing.assert_allclose(m.tessellation().volume, tess.volume, rtol=1e-12)
     assert m.fragment_mass.sum() == pytest.approx(1.0)
+    assert attrs["format_version"] == FORMAT_VERSION and attrs["units"]["force"] == "k* d^2"
+    bonds = m.bonds
+    assert bonds["cells"].shape == (len(res.bond_break_step), 2)
+    # An h5py user places bond i in space: its face centroid lies on the plane between the
+    # two seeds (a Voronoi face), normal along the seeds' difference, area positive.
+    p, q = tess.seeds[bonds["cells"][:, 0]], tess.seeds[bonds["cells"][:, 1]]
+    along = q - p
+    np.testing.assert_allclose(np.cross(bonds["normal"], along), 0.0, atol=1e-9)
+    np.testing.assert_allclose(np.einsum("ij,ij->i", bonds["centroid"] - (p + q) / 2, along), 0.0, atol=1e-9)
+    assert np.all(bonds["area"] > 0)
+    with h5py.File(path, "r") as f:
+        g = f["members/a"]
+        assert g["bonds/area"].attrs["units"] == "d^2" and g["series/wall_normal_force"].attrs["units"] == "k* d^2"
+        assert all("units" in g["series"][k].attrs for k in g["series"])
+
+
+def test_version_1_stores_are_read_and_upgraded(tmp_path, stored):
+    _, res, member = stored
+    path = tmp_path / "r.h5"
+    write_members(path, [("a", member, res)])
+    new = read_store(path)[1]["a"].bonds
+    with h5py.File(path, "a") as f:  # what a version-1 writer left
+        del f["members/a/bonds"]
+        del f.attrs["units"]
+        f.attrs["format_version"] = 1
+    attrs, members = read_store(path)
+    assert attrs["format_version"] == 1
+    for k, v in new.items():
+        np.testing.assert_array_equal(members["a"].bonds[k], v)
+    write_members(path, [("b", member, res)])
+    with h5py.File(path, "r") as f:
+        assert f.attrs["format_version"] == FORMAT_VERSION and "bonds" in f["members/a"]
+    for key in ("a", "b"):
+        np.testing.assert_array_equal(read_store(path)[1][key].bonds["centroid"], new["centroid"])
 
 
 def test_failing_write_keeps_the_file(tmp_path, stored, monkeypatch):
@@ -106,7 +140,7 @@ def test_foreign_corrupt_and_newer_files_are_refused(tmp_path, stored):
         read_store(corrupt)
     with h5py.File(good, "a") as f:
         f.attrs["format_version"] = FORMAT_VERSION + 1
-    with pytest.raises(ValueError, match=f"format version {FORMAT_VERSION + 1}.*reads version {FORMAT_VERSION}"):
+    with pytest.raises(ValueError, match=f"format version {FORMAT_VERSION + 1}.*reads versions 1, {FORMAT_VERSION}"):
         read_store(good)
     with pytest.raises(ValueError, match="no such results file"):
         read_store(tmp_path / "missing.h5")

@@ -27,11 +27,25 @@ from ..grain.fragments import fragments
 from ..grain.tessellation import tessellate
 from .serialise import atomic_write, params_to_dict, scene_from_dict, scene_to_dict
 
-__all__ = ["FORMAT", "FORMAT_VERSION", "write_members", "read_store", "StoredMember", "scene_to_dict",
+__all__ = ["FORMAT", "FORMAT_VERSION", "READ_VERSIONS", "UNITS", "write_members", "read_store", "StoredMember", "scene_to_dict",
            "scene_from_dict", "atomic_write"]
 
 FORMAT = "jaxcrush-results"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+# Version 2 added the bond geometry (``bonds/``) and the units. Version 1 stores are read (their
+# bond geometry rebuilt from the stored tessellation) and upgraded when members are added.
+READ_VERSIONS = (1, 2)
+# The units of the stored quantities (d: the grain's diameter, m: its mass, k*: the bond
+# stiffness scale, tau: the time unit sqrt(m / (k* d))); a dataset's ``units`` attribute
+# names one of them, or a product of them.
+UNITS = {"length": "d", "mass": "m", "time": "tau", "force": "k* d^2", "energy": "k* d^3"}
+_SERIES_UNITS = {"time": "tau", "top_displacement": "d", "wall_normal_force": "k* d^2",
+                 "wall_tangential_force": "k* d^2", "broken_count": "1", "kinetic_energy": "k* d^3",
+                 "elastic_energy": "k* d^3", "dissipated_energy": "k* d^3", "work": "k* d^3",
+                 "solver_iterations": "1", "solver_residual": "1", "max_penetration": "d"}
+_FINAL_UNITS = {"bond_break_step": "step", "bond_break_mode": "-1 intact, 0 tension, 1 shear t, 2 shear s",
+                "displacement": "d", "rotation": "rad"}
+_BOND_UNITS = {"cells": "cell index", "centroid": "d", "normal": "1", "area": "d^2"}
 _SCALARS = ("fmax", "delta_crit", "status", "steps", "dt", "dt_limit", "record_every", "wall_time",
             "compile_time", "zeta0")
 # Scalars added within format version 1, with the value a file written before them means.
@@ -50,6 +64,10 @@ class StoredMember:
         scalars: ``fmax``, ``delta_crit``, ``status``, ``steps``, ``dt``, ... .
         seeds ``[n_cells, 3]``, domain_normals ``[f, 3]``, domain_offsets ``[f]``.
         fragment_label ``[n_cells]``, fragment_mass ``[n_fragments]``.
+        bonds: the bond geometry in the reference configuration (bond ``i`` is the face of
+            ``final["bond_break_step"][i]``): ``cells`` ``[n_bonds, 2]`` (p < q), ``centroid``
+            ``[n_bonds, 3]`` (d), ``normal`` ``[n_bonds, 3]`` (unit, from p to q), ``area``
+            ``[n_bonds]`` (d^2).
     """
 
     key: str
@@ -65,6 +83,7 @@ class StoredMember:
     domain_offsets: np.ndarray
     fragment_label: np.ndarray
     fragment_mass: np.ndarray
+    bonds: dict
 
     def as_result(self):
         """The stored run as a ``Result`` (without the device state)."""
@@ -99,7 +118,10 @@ def write_members(path, entries, config: dict | None = None) -> None:
                 f.attrs["format_version"] = FORMAT_VERSION
                 f.attrs["jaxcrush_version"] = __version__
                 f.attrs["config"] = json.dumps(config or {})
+                f.attrs["units"] = json.dumps(UNITS)
                 f.create_group("members")
+            if int(f.attrs["format_version"]) < FORMAT_VERSION:
+                _upgrade(f)
             for key, member, result in entries:
                 if key in f["members"]:
                     raise ValueError(f"{path}: member {key!r} is already stored")
@@ -116,19 +138,45 @@ def _write_member(g, member, result) -> None:
     g.attrs["wall_names"] = json.dumps(list(result.wall_names))
     for name in _SCALARS:
         g.attrs[name] = getattr(result, name)
-    series = g.create_group("series")
-    for name in RECORD_FIELDS:
-        series.create_dataset(name, data=getattr(result, name))
-    final = g.create_group("final")
-    for name in ("bond_break_step", "bond_break_mode", "displacement", "rotation"):
-        final.create_dataset(name, data=getattr(result, name))
+    _datasets(g.create_group("series"), {name: getattr(result, name) for name in RECORD_FIELDS}, _SERIES_UNITS)
+    _datasets(g.create_group("final"), {name: getattr(result, name) for name in _FINAL_UNITS}, _FINAL_UNITS)
     grain = g.create_group("tessellation")
-    grain.create_dataset("seeds", data=tess.seeds)
-    grain.create_dataset("domain_normals", data=tess.domain.normals)
-    grain.create_dataset("domain_offsets", data=tess.domain.offsets)
+    _datasets(grain, {"seeds": tess.seeds, "domain_normals": tess.domain.normals,
+                      "domain_offsets": tess.domain.offsets}, {"seeds": "d", "domain_normals": "1", "domain_offsets": "d"})
+    _write_bonds(g, tess)
     frags = fragments(tess, result.bond_break_step < 0)
-    g.create_dataset("fragment_label", data=frags.label)
-    g.create_dataset("fragment_mass", data=frags.mass)
+    _datasets(g, {"fragment_label": frags.label, "fragment_mass": frags.mass},
+              {"fragment_label": "fragment index", "fragment_mass": "m"})
+
+
+def _datasets(group, arrays: dict, units: dict) -> None:
+    for name, value in arrays.items():
+        group.create_dataset(name, data=value).attrs["units"] = units.get(name, "1")
+
+
+def _bond_geometry(tess) -> dict:
+    return {"cells": tess.face_cells, "centroid": tess.face_centroid, "normal": tess.face_normal,
+            "area": tess.face_area}
+
+
+def _write_bonds(g, tess) -> None:
+    _datasets(g.create_group("bonds"), _bond_geometry(tess), _BOND_UNITS)
+
+
+def _upgrade(f) -> None:
+    """Bring a version-1 store (open for writing) to this version: each member's bond geometry,
+    rebuilt from its stored tessellation."""
+    for key in f["members"]:
+        g = f["members"][key]
+        if "bonds" not in g:
+            _write_bonds(g, _tessellation_of(g))
+    f.attrs["units"] = json.dumps(UNITS)
+    f.attrs["format_version"] = FORMAT_VERSION
+
+
+def _tessellation_of(g):
+    return tessellate(g["tessellation/seeds"][()], Polytope(g["tessellation/domain_normals"][()],
+                                                            g["tessellation/domain_offsets"][()]))
 
 
 def read_store(path, members: bool = True):
@@ -146,11 +194,12 @@ def read_store(path, members: bool = True):
             if attrs.get("format") != FORMAT:
                 raise ValueError(f"{path}: not a jaxcrush results file (no format attribute {FORMAT!r})")
             version = int(attrs.get("format_version", -1))
-            if version != FORMAT_VERSION:
+            if version not in READ_VERSIONS:
                 raise ValueError(f"{path}: results format version {version}, written by jaxcrush "
-                                 f"{attrs.get('jaxcrush_version')}; this jaxcrush reads version "
-                                 f"{FORMAT_VERSION}")
+                                 f"{attrs.get('jaxcrush_version')}; this jaxcrush reads versions "
+                                 f"{', '.join(map(str, READ_VERSIONS))}")
             attrs["config"] = json.loads(attrs["config"])
+            attrs["units"] = json.loads(attrs["units"]) if "units" in attrs else UNITS
             keys = sorted(f["members"])
             if not members:
                 return attrs, keys
@@ -177,4 +226,5 @@ def _read_member(key, g) -> StoredMember:
         domain_offsets=g["tessellation/domain_offsets"][()],
         fragment_label=g["fragment_label"][()],
         fragment_mass=g["fragment_mass"][()],
+        bonds=({k: g["bonds"][k][()] for k in g["bonds"]} if "bonds" in g else _bond_geometry(_tessellation_of(g))),
     )
