@@ -40,6 +40,32 @@ def test_cells_vtu_has_every_cell_as_a_polyhedron(tmp_path):
     np.testing.assert_allclose(arrays["volume"], t.volume[order], rtol=1e-6)
 
 
+def _polygon_area(face, points):
+    p = points[face]
+    return 0.5 * np.linalg.norm(np.sum(np.cross(p, np.roll(p, -1, axis=0)), axis=0))
+
+
+def test_meshio_reads_the_vtu_files_back(tmp_path):
+    """meshio (the library users reach for) reads both VTU files, with each cell's data on the
+    right polyhedron or polygon (5.3 reorders blocks by size: the writer must agree)."""
+    import meshio
+
+    t = jc.tessellate_cylinder(200, seed=1)
+    write_mesh(tmp_path / "c.vtu", cells_mesh(t))
+    m = meshio.read(tmp_path / "c.vtu")
+    ids = np.concatenate(m.cell_data["cell_id"]).astype(int)
+    assert sorted(ids) == list(range(200))
+    volumes = np.concatenate([[_polyhedron_volume(m.points, c) for c in b.data] for b in m.cells])
+    np.testing.assert_allclose(volumes, t.volume[ids], rtol=1e-9)
+    sel = np.arange(0, t.n_faces, 7)
+    write_mesh(tmp_path / "f.vtu", faces_mesh(t, sel))
+    m = meshio.read(tmp_path / "f.vtu")
+    ids = np.concatenate(m.cell_data["face_id"]).astype(int)
+    assert sorted(ids) == sorted(sel)
+    areas = np.concatenate([[_polygon_area(f, m.points) for f in b.data] for b in m.cells])
+    np.testing.assert_allclose(areas, t.face_area[ids], rtol=1e-9)
+
+
 def test_rigid_motion_moves_vertices():
     t = jc.tessellate_cylinder(20, seed=2)
     shift = np.tile([0.1, 0.0, 0.0], (20, 1))

@@ -37,6 +37,9 @@ def cells_mesh(tess, displacement=None, rotation=None, cell_data=None) -> meshio
     blocks, order = {}, []
     for c in range(n):
         blocks.setdefault(int(n_vert[c]), []).append(c)
+    # Blocks in increasing vertex count: meshio's VTU reader (5.3) assigns the cell data to
+    # the blocks in that order whatever the file's order (meshio pull request 1463).
+    blocks = dict(sorted(blocks.items()))
     cells = []
     for k, members in blocks.items():
         cells.append((f"polyhedron{k}", [faces_of[c] for c in members]))
