@@ -145,10 +145,10 @@ class Scene:
         bond_damping: ``"explicit"`` (the paper's scheme: the dashpots act with the
             start-of-step velocities, and the per-bond critical damping then bounds dt well
             below the undamped limit) or ``"implicit"``: the dashpot impulses
-            ``-dt eta U+`` use the end-of-step velocities and are solved with the contact
-            impulses (unconstrained rows of the same solve), so only the springs limit dt.
-            Needs ``bond_forces="points"``. Default (None): ``default_bond_damping``:
-            implicit in case A, explicit in case B and with ``bond_forces="energy"`` (the
+            ``-dt eta U+`` use the end-of-step velocities (with ``bond_forces="energy"``, the
+            end-of-step stretch rates) and are solved with the contact impulses
+            (unconstrained rows of the same solve), so only the springs limit dt. Default
+            (None): ``default_bond_damping``: implicit in case A, explicit in case B (the
             measurements that chose them: benchmarks/RESULTS.md, "Error against run time").
         bond_breakage: ``"brittle"`` (default, the paper's model: a bond breaks at once when
             a component reaches its strength) or ``"smooth"``: a damage variable D rises from
@@ -219,9 +219,6 @@ class Scene:
             raise ValueError(f"solver must be a Solver (or None for the case's default), got {self.solver!r}")
         if self.bond_breakage not in _BREAKAGE:
             raise ValueError(f"bond_breakage must be one of {_BREAKAGE}, got {self.bond_breakage!r}")
-        if self.bond_damping == "implicit" and self.bond_forces != "points":
-            raise ValueError("bond_damping='implicit' needs bond_forces='points' (the energy form's "
-                             f"dashpots act on the frame rotation too), got bond_forces={self.bond_forces!r}")
         if self.points_per_face not in _POINTS:
             raise ValueError(f"points_per_face must be one of {_POINTS} (0 = every vertex), got {self.points_per_face!r}")
         if not (math.isfinite(self.wall_window) and self.wall_window > 0):
@@ -334,9 +331,11 @@ DEFAULT_ITERATIONS = {("A", "implicit"): 200, ("A", "explicit"): 100, ("B", "imp
 
 def default_bond_damping(case: str, bond_forces: str = "points") -> str:
     """The case's default bond damping: implicit dashpots in case A, explicit ones (the
-    paper's scheme) in case B and whenever ``bond_forces="energy"`` (which needs them)."""
+    paper's scheme) in case B, whatever the bond forces."""
     _check_case(case)
-    return _CASE_DAMPING[case] if bond_forces == "points" else "explicit"
+    if bond_forces not in _BOND_FORCES:
+        raise ValueError(f"bond_forces must be one of {_BOND_FORCES}, got {bond_forces!r}")
+    return _CASE_DAMPING[case]
 
 
 def default_solver(case: str, bond_damping: str | None = None, **settings) -> Solver:

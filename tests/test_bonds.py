@@ -245,3 +245,48 @@ def test_uniaxial_tension_patch_test(mode):
     between_inner = middle[tess.face_cells].all(axis=1)
     gaps = np.where(np.asarray(con.face_mask), np.asarray(con.face_gap), np.inf)[between_inner]
     assert gaps.min() > -1e-12
+
+
+@pytest.mark.parametrize("forces_", ["points", "energy"])
+def test_implicit_dashpot_rows_are_the_stretch_rates(forces_):
+    """The implicit dashpots' rows, applied to cell velocities, give the bonds' stretch rates:
+    for "points" the relative velocity of the seeds along the frame, for "energy" the exact
+    rate dDelta/dt of ``stretch_at`` (which adds the frame's turn with the pair's mean
+    rotation), here from its derivative along the motion (jvp)."""
+    from jaxcrush.dynamics.contacts import relative_velocities
+    from jaxcrush.dynamics.step import pose
+
+    tess = jc.tessellate_cylinder(30, seed=4)
+    scene = jc.Scene(walls=(), wall_friction=False, bond_forces=forces_, bond_damping="implicit")
+    model, params, state = jc.init(tess, scene, free_params())
+    rng = np.random.default_rng(0)
+    n = tess.n_cells
+    turn = Rotation.from_rotvec([0.0, 0.0, 0.3]) * Rotation.from_rotvec(1e-4 * rng.standard_normal((n, 3)))
+    quat = jnp.asarray(np.roll(turn.as_quat(), 1, axis=1))  # scalar first
+    state = state.replace(displacement=jnp.asarray(1e-3 * rng.standard_normal((n, 3))), rotation=quat)
+    v, w = jnp.asarray(rng.standard_normal((n, 3))), jnp.asarray(rng.standard_normal((n, 3)))
+    # theta = 1: the problem is posed at the state's own configuration.
+    posed = pose(scene, model, params, state)
+    rows = relative_velocities(model, posed.contacts, jnp.concatenate([v, w], axis=1))[2]  # [3, b]
+
+    def stretch(h):
+        return stretch_at(model, state.displacement + h * v, rot.integrate(state.rotation, w, h), 3)
+
+    _, rate = jax.jvp(stretch, (0.0,), (1.0,))
+    if forces_ == "energy":
+        np.testing.assert_allclose(rows.T, rate, rtol=1e-3, atol=1e-3 * float(jnp.max(jnp.abs(rate))))
+    else:
+        # The seeds' relative velocity misses the frame's turn: the rows differ from the rates.
+        assert float(jnp.max(jnp.abs(rows.T - rate))) > 1e-2 * float(jnp.max(jnp.abs(rate)))
+
+
+def test_energy_bonds_with_implicit_dashpots_conserve_energy():
+    """With the bond forces from the energy and implicit dashpots, work = kinetic + elastic +
+    dissipated (the dashpot and contact losses counted from the solve) at every record,
+    through the peak and the first breaks (the "points" forces do not: RESULTS.md)."""
+    tess = jc.tessellate_cylinder(40, seed=0)
+    res = jc.simulate(tess, jc.Scene.diametral("A", bond_forces="energy", bond_damping="implicit"),
+                      max_displacement=3e-3, progress=False)
+    assert res.broken_count[-1].sum() > 0
+    created = res.kinetic_energy + res.elastic_energy + res.dissipated_energy - res.work
+    assert np.all(np.abs(created) <= 0.03 * res.work.max())

@@ -29,10 +29,33 @@ def test_divergence_stops_the_run_and_keeps_the_records(tess):
         res = jc.simulate(tess, scene, jc.Params(sigma_n=1e6, sigma_t=1e6), dt=3 * limit,
                           force_dt=True, max_displacement=1e-2, stop_after_peak=None, records_per_chunk=4,
                           progress=False)
-    assert res.status.startswith("diverged: ") and " not finite at step " in res.status
+    # The energy watch of a forced step or the non-finite check, whichever comes first.
+    assert res.status.startswith("diverged: ")
     assert len(res.time) >= 1  # what was recorded until then comes back
-    step = int(res.status.rsplit(" ", 1)[1])
-    assert 0 <= step < res.steps
+    step = int(res.status.split(" step ")[1].split()[0])
+    assert 0 <= step <= res.steps
+
+
+def test_a_forced_unstable_step_stops_when_it_creates_kinetic_energy(tess):
+    """Breakable bonds at 3x the limit (explicit dashpots) never produce a non-finite number:
+    the unstable bonds break instead, and the run would end normally, wrong. The energy watch
+    stops it at the first record whose kinetic energy exceeds ENERGY_GROWTH x the walls' work,
+    and a forced step that stays stable (implicit dashpots, case B) runs to its end."""
+    from jaxcrush.dynamics.scan import ENERGY_GROWTH
+
+    scene = jc.Scene.diametral("A", bond_damping="explicit")
+    limit = jc.simulate(tess, scene, max_displacement=1e-4, progress=False).dt_limit
+    with pytest.warns(UserWarning, match="stability limit"):
+        res = jc.simulate(tess, scene, dt=3 * limit, force_dt=True, max_displacement=2e-3, progress=False)
+    assert res.status.startswith("diverged: kinetic energy ") and "above the stability limit" in res.status
+    ratio = res.kinetic_energy / np.abs(res.work)
+    assert ratio[-1] > ENERGY_GROWTH and np.all(ratio[:-1] <= ENERGY_GROWTH)
+    assert int(res.status.split(" by step ")[1].split()[0]) == res.steps
+    stable = jc.Scene.diametral("B", bond_damping="implicit")
+    limit = jc.simulate(tess, stable, max_displacement=1e-4, progress=False).dt_limit
+    with pytest.warns(UserWarning, match="stability limit"):
+        res = jc.simulate(tess, stable, dt=3 * limit, force_dt=True, max_displacement=2e-3, progress=False)
+    assert not res.status.startswith("diverged")
 
 
 def test_stops_at_the_displacement_or_after_the_peak(tess):
@@ -86,7 +109,6 @@ def test_bad_run_arguments_are_refused_before_any_work(tess, kwargs, match):
     (dict(contact_correction=0.0), "contact_correction"),
     (dict(bond_forces="springs"), "bond_forces"),
     (dict(bond_damping="semi"), "bond_damping"),
-    (dict(bond_damping="implicit", bond_forces="energy"), "needs bond_forces='points'"),
     (dict(contact_stiffness=-1.0), r"contact_stiffness must be None \(rigid\) or a finite number > 0, got -1.0"),
     (dict(contact_stiffness=10.0, contact_law="velocity"), "needs contact_law='gap'"),
 ])

@@ -34,7 +34,7 @@ class DashpotRows:
     mask: jnp.ndarray
 
 
-def dashpot_rows(model, scene, frame, arm, eta, intact, inv_inertia) -> DashpotRows:
+def dashpot_rows(model, scene, frame, arm, eta, intact, inv_inertia, seed_vector=None) -> DashpotRows:
     """The dashpot rows in the configuration where the step's problem is posed.
 
     Args:
@@ -42,6 +42,11 @@ def dashpot_rows(model, scene, frame, arm, eta, intact, inv_inertia) -> DashpotR
             p and q (a pair of vectors).
         eta: ``[b, c]`` dashpot coefficients; intact: ``[b]``.
         inv_inertia: world-frame inverse inertia (rows, components ``[n]``).
+        seed_vector: with ``bond_forces="energy"``, the seed-seed vectors d (a vector of
+            ``[b]``): the rows are then the stretch rates dDelta_i/dt, which add the turn of
+            the frame with the pair's mean rotation, ``d . (omega_mid x e_i)`` with
+            ``omega_mid = (omega_p + omega_q) / 2`` (the mean rotation's rate to first order in
+            the pair's relative rotation), to the relative velocity of the seeds.
 
     The Jacobi step of a row is ``omega / (W_rr m + 1 / a)`` with ``W_rr`` the row's effective
     inverse mass and ``m`` its multiplicity: the bond's normal row (and, with cell friction,
@@ -51,6 +56,10 @@ def dashpot_rows(model, scene, frame, arm, eta, intact, inv_inertia) -> DashpotR
     p, q = model.bond_cells[:, 0], model.bond_cells[:, 1]
     e = tuple(frame[:n_comp])
     ang = tuple(tuple(vec.cross(arm[s], row) for row in e) for s in (0, 1))
+    if seed_vector is not None:
+        # The rows enter as ang_q . w_q - ang_p . w_p: the frame's half on each cell.
+        spin = tuple(vec.scale(0.5, vec.cross(row, seed_vector)) for row in e)
+        ang = (tuple(vec.sub(a, b) for a, b in zip(ang[0], spin)), tuple(vec.add(a, b) for a, b in zip(ang[1], spin)))
     inv_mass = 1.0 / model.mass
     inv_i = tuple(tuple(vec.at(row, cells) for row in vec.rows(inv_inertia)) for cells in (p, q))
     w_rr = (inv_mass[p] + inv_mass[q])[:, None] + jnp.stack([

@@ -18,11 +18,16 @@ from .pytree import pytree_dataclass
 from .solver import SOLUTION_NAME
 from .step import step, world_tensor
 
-__all__ = ["run_records", "kinetic_energy", "StopRule", "STOP_NAMES"]
+__all__ = ["run_records", "kinetic_energy", "StopRule", "STOP_NAMES", "ENERGY_GROWTH"]
 
 # Record field ``stop``: why the run stops at this record (0: it goes on; -1: a record after
-# the stop, whose state is frozen).
-STOP_NAMES = {1: "force drop", 2: "max displacement", 3: "max steps", 4: "diverged"}
+# the stop, whose state is frozen). 4: a non-finite quantity; 5: kinetic energy created.
+STOP_NAMES = {1: "force drop", 2: "max displacement", 3: "max steps", 4: "diverged", 5: "diverged"}
+# A run whose time step is above the stability limit stops once its kinetic energy exceeds this
+# multiple of the walls' work. Below the limit the records stay under 2.1 (case A: its bond
+# forces create energy after breaks) and 0.23 (case B); above it, unstable explicit steps
+# reach 25-760 (benchmarks/RESULTS.md, "Forced time steps").
+ENERGY_GROWTH = 10.0
 
 
 @pytree_dataclass
@@ -40,6 +45,9 @@ class StopRule:
         max_displacement: the top displacement reaches this (less 1e-9 relative).
         max_steps: int32; the number of steps reaches this.
         peak: the running maximum of the loading force before this chunk.
+        energy_growth: divergence: the kinetic energy exceeds this multiple of the walls'
+            work (0: never; ``ENERGY_GROWTH`` for a time step above the stability limit, which
+            can go wrong without producing a non-finite number).
     """
 
     loading: jnp.ndarray
@@ -47,6 +55,7 @@ class StopRule:
     max_displacement: jnp.ndarray
     max_steps: jnp.ndarray
     peak: jnp.ndarray
+    energy_growth: jnp.ndarray
 
 
 def _stop_code(stop: StopRule, state, rec, peak):
@@ -57,8 +66,9 @@ def _stop_code(stop: StopRule, state, rec, peak):
     broken = jnp.sum(rec["broken_count"]) > 0
     drop = (stop.fraction > 0) & broken & (peak > 0) & (force < stop.fraction * peak)
     far = rec["top_displacement"] >= stop.max_displacement * (1 - 1e-9)
-    code = jnp.where(state.bad_step >= 0, 4, jnp.where(drop, 1, jnp.where(far, 2, jnp.where(
-        state.step >= stop.max_steps, 3, 0))))
+    created = (stop.energy_growth > 0) & (rec["kinetic_energy"] > stop.energy_growth * jnp.abs(rec["work"]))
+    code = jnp.where(state.bad_step >= 0, 4, jnp.where(created, 5, jnp.where(drop, 1, jnp.where(far, 2, jnp.where(
+        state.step >= stop.max_steps, 3, 0)))))
     return code.astype(jnp.int32), peak
 
 def kinetic_energy(model, state):

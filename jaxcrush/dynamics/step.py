@@ -115,7 +115,11 @@ def pose(scene, model, params, state: State) -> Posed:
         if scene.bond_breakage == "smooth":
             eta = eta * (1.0 - damage)[:, None]
         arm = tuple(vec.add(model.bond_arm[:, s], geometry[2][s]) for s in (0, 1))
-        contacts = contacts.replace(dashpots=dashpot_rows(model, scene, geometry[0], arm, eta, intact, inv_inertia))
+        seed_vector = None
+        if scene.bond_forces == "energy":
+            seed_vector = vec.add(vec.scale(model.bond_length, vec.parts(model.bond_frame[:, 0])), geometry[3])
+        contacts = contacts.replace(dashpots=dashpot_rows(model, scene, geometry[0], arm, eta, intact, inv_inertia,
+                                                          seed_vector))
         start = start + (state.bond_impulse,)
     if not scene.solver.warm_start:
         start = tuple(jnp.zeros_like(s) for s in start)

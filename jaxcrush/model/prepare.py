@@ -98,7 +98,8 @@ def with_time_step(host, scene, params, info, dt: float):
     """``host`` (from ``host_model``) with the time step ``dt`` and the Jacobi step that
     goes with it set, and ``info`` with ``dt`` and ``jacobi_lambda_max`` added."""
     implicit = scene.bond_damping == "implicit"
-    dashpots = dict(params=params, tangential=scene.bond_tangential, dt=dt) if implicit else None
+    dashpots = (dict(params=params, tangential=scene.bond_tangential, dt=dt, frame_terms=scene.bond_forces == "energy")
+                if implicit else None)
     compliance = None
     if scene.contact_stiffness is not None:
         compliance = point_compliance(scene, float(params.k_n), host.bond_area, host.bond_length,

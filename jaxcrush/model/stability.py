@@ -158,7 +158,7 @@ def jacobi_lambda_max(model, face_friction: bool, wall_friction: bool, dashpots:
         face, _ = np.nonzero(model.face_mask)
         compliance[:len(face)] = face_compliance[face]  # the normal rows come first
     if dashpots is not None:
-        b, bond, comps = _bond_rows(model, dashpots["tangential"], False)
+        b, bond, comps = _bond_rows(model, dashpots["tangential"], dashpots.get("frame_terms", False))
         _, eta = _bond_coefficients(model, dashpots["params"], bond, comps)
         admittance = dashpots["dt"] * eta
         keep = admittance > 0

@@ -316,7 +316,7 @@ def _run_batch(batch: _Batch, cache: dict):
     # Every array (records included) has the member axis first: shard it over the devices.
     model, params, state = _to_global((model, params, state), program.sharding)
 
-    trackers = [RunTracker(check_loading(m.scene), batch.control) for m in members]
+    trackers = [RunTracker(check_loading(m.scene), batch.control, info) for m, info in zip(members, infos)]
     compiles_here = program.compiled is None
     t0 = _time.perf_counter()
     while any(t.status is None for t in trackers):

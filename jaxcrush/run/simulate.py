@@ -14,7 +14,7 @@ import numpy as np
 from .._params import Params
 from .._scene import Scene
 from .._result import RECORD_FIELDS, Result, RunControl, rotation_vector
-from ..dynamics.scan import STOP_NAMES, StopRule, run_records
+from ..dynamics.scan import ENERGY_GROWTH, STOP_NAMES, StopRule, run_records
 from ..dynamics.state import BAD_NAMES, initial_state
 from ..grain.tessellation import Tessellation
 from ..model.prepare import (DT_SAFETY, cast_params, check_dt, check_dt_safety, check_inputs, check_loading, prepare,
@@ -54,7 +54,8 @@ def simulate(tessellation: Tessellation, scene: Scene, params: Params | None = N
     Args:
         params: physical parameters (default: ``Params.for_case(scene.case)``).
         dt: time step (default ``dt_safety`` x the stability limit; above the limit refused
-            unless ``force_dt``).
+            unless ``force_dt``, and then watched: a record whose kinetic energy exceeds
+            ``dynamics.scan.ENERGY_GROWTH`` x the walls' work stops the run as "diverged").
         max_displacement, stop_after_peak, record_interval, records_per_chunk, max_steps:
             when to record and stop (``RunControl``, which holds their defaults).
         progress: show a progress bar.
@@ -86,7 +87,7 @@ def simulate(tessellation: Tessellation, scene: Scene, params: Params | None = N
     state = initial_state(model, scene)
 
     t0 = _time.perf_counter()
-    run = RunTracker(loading, control)
+    run = RunTracker(loading, control, info)
     chunk = run_records.lower(scene, model, dev_params, state, records_per_chunk, record_every, False,
                               run.rule(scene.dtype)).compile()
     compile_time = _time.perf_counter() - t0
@@ -132,9 +133,13 @@ class RunTracker:
     is "force drop", "max displacement", "max steps" or "diverged: ...".
     """
 
-    def __init__(self, loading: int, control: RunControl):
+    def __init__(self, loading: int, control: RunControl, info: dict | None = None):
+        """``info``: the run's ``dt`` and ``dt_limit``; a time step above the limit switches
+        the energy watch on (``dynamics.scan.ENERGY_GROWTH``)."""
         self.loading = loading
         self.control = control
+        self.dt = None if info is None else info["dt"]
+        self.watch_energy = info is not None and info["dt"] > info["dt_limit"]
         self.chunks: list[dict] = []
         self.status: str | None = None
         self.top = 0.0
@@ -148,7 +153,7 @@ class RunTracker:
                         fraction=real(0.0 if c.stop_after_peak is None else c.stop_after_peak),
                         max_displacement=real(c.max_displacement),
                         max_steps=np.int32(np.iinfo(np.int32).max if c.max_steps is None else c.max_steps),
-                        peak=real(self.peak))
+                        peak=real(self.peak), energy_growth=real(ENERGY_GROWTH if self.watch_energy else 0.0))
 
     def update(self, rec: dict, bad_step: int, bad_quantity: int) -> None:
         """Take one chunk's records (host arrays) and the state's divergence counters."""
@@ -162,8 +167,14 @@ class RunTracker:
             self.peak = max(self.peak, float(np.max(rec["wall_normal_force"][:, self.loading])))
         if len(hit):
             code = int(codes[hit[0]])
-            self.status = (f"diverged: {BAD_NAMES[bad_quantity]} not finite at step {bad_step}" if code == 4
-                           else STOP_NAMES[code])
+            if code == 4:
+                self.status = f"diverged: {BAD_NAMES[bad_quantity]} not finite at step {bad_step}"
+            elif code == 5:
+                self.status = (f"diverged: kinetic energy {rec['kinetic_energy'][-1]:.3g} above {ENERGY_GROWTH:g} x "
+                               f"the walls' work {rec['work'][-1]:.3g} by step {round(rec['time'][-1] / self.dt)} "
+                               "(the time step is above the stability limit)")
+            else:
+                self.status = STOP_NAMES[code]
 
     def result(self, tessellation, scene, params, final, info, record_every, wall_time, compile_time) -> Result:
         """The ``Result`` from the records and the final (host) state ``final`` (the state of
