@@ -178,7 +178,7 @@ def _build(point, cfg):
     try:
         extra = dict(get, dtype=cfg["scene"]["dtype"])
         if solver:
-            damping = get.get("bond_damping") or default_bond_damping(case, get.get("bond_forces", "points"))
+            damping = get.get("bond_damping") or default_bond_damping(case)
             extra["solver"] = default_solver(case, damping, **solver)
         if kind == "diametral":
             if alpha != 0 or gap != 0:
