@@ -119,7 +119,6 @@ def reference_solve(scene, model, params, posed, method, iterations):
         return (np.maximum(g, 0.0) + beta_c * np.minimum(g, 0.0)) / theta_dt
 
     b_, k_ = np.asarray(contacts.face_gap).shape
-    flat = lambda x: np.asarray(x).reshape(np.asarray(x).shape[0], -1) if np.ndim(x) > 1 else np.asarray(x)  # noqa: E731
     mask = [np.asarray(contacts.face_mask).ravel(), np.asarray(contacts.wall_mask)]
     rho = [np.broadcast_to(np.asarray(contacts.face_rho), (b_, k_)).ravel(), np.asarray(contacts.wall_rho)]
     gap_bias = [bias(np.asarray(contacts.face_gap).ravel()), bias(np.asarray(contacts.wall_gap))]
