@@ -12,8 +12,7 @@ import math
 
 from ._checks import check_integer, check_real
 
-__all__ = ["Wall", "Solver", "Scene", "default_bond_damping", "default_bond_forces", "default_solver",
-           "DEFAULT_ITERATIONS"]
+__all__ = ["Wall", "Solver", "Scene", "default_bond_damping", "default_solver", "DEFAULT_ITERATIONS"]
 
 _CASES = ("A", "B")
 _METHODS = ("jacobi", "apgd", "chebyshev")
@@ -143,10 +142,10 @@ class Scene:
             ``"energy"``: forces and moments are the exact gradient of the same bond energy
             (the frame turns with the pair's mean rotation) and the dashpots act on the
             stretch rates: conservative and angular-momentum conserving; the frame then
-            resists the rotation of a cell about its seed. Default (None):
-            ``default_bond_forces``: "energy" in case A, "points" in case B (where, without
-            tangential springs, it conserves energy to 0.3 % of the work; the measurements:
-            benchmarks/RESULTS.md, "Bond forces in case A").
+            resists the rotation of a cell about its seed. Default: "points"; in case A
+            "energy" is the sound choice (in case B, without tangential springs, "points"
+            conserves energy to 0.3 % of the work; the measurements: benchmarks/RESULTS.md,
+            "Bond forces in case A").
         bond_damping: ``"explicit"`` (the paper's scheme: the dashpots act with the
             start-of-step velocities, and the per-bond critical damping then bounds dt well
             below the undamped limit) or ``"implicit"``: the dashpot impulses
@@ -190,7 +189,7 @@ class Scene:
     walls: tuple[Wall, ...]
     case: str = "A"
     bond_tangential: bool = True
-    bond_forces: str | None = None
+    bond_forces: str = "points"
     bond_damping: str | None = None
     bond_breakage: str = "brittle"
     cell_friction: bool = False
@@ -212,8 +211,6 @@ class Scene:
         if len(set(names)) != len(names):
             raise ValueError(f"wall names must be unique, got {names}")
         _check_case(self.case)
-        if self.bond_forces is None:
-            object.__setattr__(self, "bond_forces", default_bond_forces(self.case))
         if self.bond_forces not in _BOND_FORCES:
             raise ValueError(f"bond_forces must be one of {_BOND_FORCES}, got {self.bond_forces!r}")
         if self.bond_damping is None:
@@ -290,13 +287,11 @@ class Scene:
 
     def replace(self, **changes) -> "Scene":
         """A copy with ``changes``. A new ``case`` brings its model terms (``case_terms``), and
-        bond forces, damping or solver equal to its default follows the fields it depends on
-        (case, bond damping), except for the fields that ``changes`` names."""
+        bond damping or solver equal to its default follows the fields it depends on (case,
+        bond damping), except for the fields that ``changes`` names."""
         if changes.get("case", self.case) != self.case:
             changes = {**case_terms(changes["case"]), **changes}
         defaults = {}
-        if self.bond_forces == default_bond_forces(self.case):
-            defaults["bond_forces"] = None
         if self.bond_damping == default_bond_damping(self.case):
             defaults["bond_damping"] = None
         if self.solver == default_solver(self.case, self.bond_damping):
@@ -332,8 +327,6 @@ def _check_case(case):
 
 # The default bond damping per case (benchmarks/RESULTS.md, "Error against run time").
 _CASE_DAMPING = {"A": "implicit", "B": "explicit"}
-# The default bond forces per case (benchmarks/RESULTS.md, "Bond forces in case A").
-_CASE_FORCES = {"A": "energy", "B": "points"}
 # APGD iterations per step of the default solver, per (case, bond damping): the one home of
 # these counts (chosen on the error-against-run-time study, benchmarks/RESULTS.md).
 DEFAULT_ITERATIONS = {("A", "implicit"): 200, ("A", "explicit"): 100, ("B", "implicit"): 500,
@@ -345,13 +338,6 @@ def default_bond_damping(case: str) -> str:
     paper's scheme) in case B."""
     _check_case(case)
     return _CASE_DAMPING[case]
-
-
-def default_bond_forces(case: str) -> str:
-    """The case's default bond forces: "energy" in case A (the "points" forces create energy
-    with tangential springs), "points" (the paper's wording) in case B."""
-    _check_case(case)
-    return _CASE_FORCES[case]
 
 
 def default_solver(case: str, bond_damping: str | None = None, **settings) -> Solver:

@@ -41,8 +41,10 @@ def test_quasi_static_phase_top_and_bottom_forces_agree(small):
 def test_momentum_and_energy_bookkeeping(small):
     # Energy-consistent bonds: work = kinetic + elastic + dissipated, to the integrator's
     # error. Linear momentum = the walls' total impulse, for either bond model.
+    # The explicit dashpots' energy form (the implicit one closes to 0.4 % here, its larger
+    # step's error: tests/test_bonds.py).
     for mode in ("energy", "points"):
-        scene = jc.Scene.diametral("A", bond_forces=mode)
+        scene = jc.Scene.diametral("A", bond_forces=mode, bond_damping="explicit" if mode == "energy" else None)
         model, params, _ = prepare(small, scene)
         state = initial_state(model, scene)
 

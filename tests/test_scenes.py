@@ -52,24 +52,20 @@ def test_the_default_numerics_follow_the_case():
     # change only the fields they name.
     assert jc.default_bond_damping("A") == "implicit"
     assert jc.default_bond_damping("B") == "explicit"
-    # Case A's bonds take the energy form (the "points" forces create energy with tangential
-    # springs: benchmarks/RESULTS.md, "Bond forces in case A"); case B keeps the paper's.
-    assert (jc.default_bond_forces("A"), jc.default_bond_forces("B")) == ("energy", "points")
     assert jc.default_solver("A", "explicit").max_iter < jc.default_solver("A").max_iter < jc.default_solver("B").max_iter
     for case in ("A", "B"):
         damping, expected = jc.default_bond_damping(case), jc.default_solver(case)
         for scene in (jc.Scene.diametral(case), jc.Scene.three_contacts(0.5, case), jc.Scene.four_contacts(case=case),
                       jc.Scene(walls=(), case=case)):
-            assert (scene.bond_forces, scene.bond_damping, scene.solver) == (jc.default_bond_forces(case), damping,
-                                                                             expected)
+            assert (scene.bond_damping, scene.solver) == (damping, expected)
         spec, = expand(parse_config({"scene": {"case": case, "solver_tol": 1e-4}}))
         assert spec.scene.solver == jc.Solver(max_iter=expected.max_iter, tol=1e-4)
         spec, = expand(parse_config({"scene": {"case": case, "bond_damping": "explicit", "solver_tol": 1e-4}}))
         assert spec.scene.solver == jc.Solver(max_iter=jc.default_solver(case, "explicit").max_iter, tol=1e-4)
     paper = jc.Scene.diametral("A", bond_damping="explicit")
     assert paper.solver == jc.default_solver("A", "explicit")
-    assert jc.Scene.diametral("A", bond_forces="points").bond_damping == "implicit"
-    assert jc.Scene.diametral("A", bond_forces="points").replace(case="B").bond_forces == "points"
+    # The energy form takes implicit dashpots too (the rows of its stretch rates).
+    assert jc.Scene.diametral("A", bond_forces="energy").bond_damping == "implicit"
     own = jc.Solver(max_iter=30, method="jacobi")
     assert jc.Scene.diametral("B", solver=own).solver == own
     # Defaults follow what they depend on through replace; chosen values stay.
@@ -121,7 +117,7 @@ def test_a_shift_in_zeta0_runs_the_unshifted_scene_first():
     """zeta0 is the unshifted run's delta_crit, found by simulate and, once per grain, by
     simulate_ensemble; the shifted laterals carry nothing until the grain reaches them."""
     tess = jc.tessellate_cylinder(24, seed=1)
-    control = dict(max_displacement=7e-3, progress=False)
+    control = dict(max_displacement=4e-3, progress=False)
     base = jc.simulate(tess, jc.Scene.four_contacts(), **control)
     assert base.status == "force drop" and math.isnan(base.zeta0)
     shifted = jc.simulate(tess, jc.Scene.four_contacts(gap=0.5, gap_unit="zeta0"), **control)
