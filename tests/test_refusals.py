@@ -92,3 +92,52 @@ def test_simulate_refuses_bad_run_control_before_any_work(grain, name, value):
         patch.setattr(simulate_module, "prepare", no_work)
         with pytest.raises(ValueError, match=name):
             jc.simulate(grain, jc.Scene.diametral("A"), **{name: value}, progress=False)
+
+
+# The command line: generated option values that are out of range (or not numbers at all) exit
+# with status 2, a message naming the option, and nothing written (in-range values are the
+# run tests' business: a run per example would take minutes).
+CLI_TEXT = st.one_of(st.integers(-10**7, 10**7).map(str), st.floats(allow_nan=True, allow_infinity=True).map(repr),
+                     st.text(max_size=4))
+CLI_OPTIONS = {
+    # option: (the names a refusal may give it, whether a value is in range; every cell count
+    # >= 2 counts as in range: a large one is refused by the memory estimate, not here)
+    "--cells": (("cells",), lambda v: _parses(int, v) and int(v) >= 2),
+    "--seed": (("seed",), lambda v: _parses(int, v) and int(v) >= 0),
+    "--max-displacement": (("max-displacement", "max_displacement"),
+                           lambda v: _parses(float, v) and math.isfinite(float(v)) and float(v) > 0),
+    "--case": (("case",), lambda v: v in ("A", "B")),
+    "--dtype": (("dtype",), lambda v: v in ("float32", "float64")),
+}
+
+
+def _parses(kind, text):
+    try:
+        kind(text)
+    except ValueError:
+        return False
+    return True
+
+
+@settings(max_examples=150, deadline=None)
+@given(option=st.sampled_from(sorted(CLI_OPTIONS)), value=CLI_TEXT, command=st.sampled_from(["run", "info"]))
+def test_the_command_line_refuses_bad_values_before_any_work(tmp_path_factory, option, value, command):
+    import contextlib
+    import io
+
+    from hypothesis import assume
+
+    from jaxcrush.cli import main
+
+    names, valid = CLI_OPTIONS[option]
+    assume(not valid(value) and (command == "run" or option in ("--cells", "--max-displacement")))
+    out = tmp_path_factory.mktemp("cli") / "out"
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        try:
+            code = main([command, f"{option}={value}"] + (["--out", str(out), "--quiet"] if command == "run" else []))
+        except SystemExit as stop:  # argparse's own refusals
+            code = stop.code
+    assert code == 2, f"{command} {option} {value!r} gave exit {code}"
+    assert any(name in err.getvalue() for name in names), err.getvalue()
+    assert not out.exists()
