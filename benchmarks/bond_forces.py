@@ -9,7 +9,9 @@ Per seed and variant (bond forces / dashpots) the default run of the scene (diam
 three contacts at 60 deg: alpha60) to its stop: Fmax, delta_crit, steps, the bonds broken by
 the peak and at the end, the energy created by the scheme, (kinetic + elastic + dissipated -
 work) / work, at the peak and its largest value over the records, and the fragments above
-10 % of the mass at the end.
+10 % of the mass at the end. ``--cracks PNG`` draws each run's broken faces (the crack
+surface, coloured by break time, seen along the axis) side by side with pyvista (not a
+dependency: ``pip install pyvista``; it renders off-screen).
 """
 
 from __future__ import annotations
@@ -33,12 +35,14 @@ def main():
     ap.add_argument("--scene", default="alpha0", choices=["alpha0", "alpha60"])
     ap.add_argument("--variants", nargs="+", default=["points/implicit", "energy/implicit", "energy/explicit"])
     ap.add_argument("--json", help="append one JSON line per run")
+    ap.add_argument("--cracks", help="write a picture of every run's broken faces to this PNG")
     args = ap.parse_args()
     machine = describe_machine()
     print(machine, flush=True)
     print("| N | seed | bond forces / dashpots | Fmax | delta_crit | steps | s | broken by the peak | at the end "
           "| created / work at the peak | largest | fragments > 10 % |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    cracks = []
     for seed in args.seeds:
         tess = jc.tessellate_cylinder(args.cells, seed=seed)
         for variant in args.variants:
@@ -64,6 +68,33 @@ def main():
             if args.json:
                 with open(args.json, "a") as f:
                     f.write(json.dumps(row) + "\n")
+            cracks.append((f"N = {args.cells}, seed {seed}, {variant}: {row['broken_end']} broken",
+                           jc.crack_surface(tess, r.bond_break_step, r.bond_break_mode, r.dt)))
+    if args.cracks:
+        draw(cracks, args.cracks)
+
+
+def draw(cracks, path):
+    """The crack surfaces ``[(title, meshio mesh)]`` in a row, viewed along the axis."""
+    import tempfile
+
+    import pyvista as pv
+
+    from jaxcrush.io.export import write_mesh
+
+    plot = pv.Plotter(off_screen=True, shape=(1, len(cracks)), window_size=(600 * len(cracks), 620))
+    with tempfile.TemporaryDirectory() as tmp:
+        for i, (title, mesh) in enumerate(cracks):
+            plot.subplot(0, i)
+            write_mesh(f"{tmp}/{i}.vtu", mesh)
+            faces = pv.read(f"{tmp}/{i}.vtu")
+            plot.add_mesh(pv.Cylinder(radius=0.5, height=0.5, direction=(0, 0, 1)), style="wireframe",
+                          color="gray", opacity=0.2)
+            if faces.n_cells:
+                plot.add_mesh(faces, scalars="break_time", cmap="viridis")
+            plot.add_text(title, font_size=10)
+            plot.view_xy()
+        plot.screenshot(path)
 
 
 if __name__ == "__main__":
