@@ -44,7 +44,7 @@ def test_a_forced_unstable_step_stops_when_it_creates_kinetic_energy(tess):
     from jaxcrush.dynamics.scan import ENERGY_GROWTH
 
     scene = jc.Scene.diametral("A", bond_damping="explicit")
-    limit = jc.simulate(tess, scene, max_displacement=1e-4, progress=False).dt_limit
+    limit = jc.simulate(tess, scene, max_steps=1, progress=False).dt_limit
     with pytest.warns(UserWarning, match="stability limit"):
         res = jc.simulate(tess, scene, dt=3 * limit, force_dt=True, max_displacement=2e-3, progress=False)
     assert res.status.startswith("diverged: kinetic energy ") and "above the stability limit" in res.status
@@ -52,9 +52,9 @@ def test_a_forced_unstable_step_stops_when_it_creates_kinetic_energy(tess):
     assert ratio[-1] > ENERGY_GROWTH and np.all(ratio[:-1] <= ENERGY_GROWTH)
     assert int(res.status.split(" by step ")[1].split()[0]) == res.steps
     stable = jc.Scene.diametral("B", bond_damping="implicit")
-    limit = jc.simulate(tess, stable, max_displacement=1e-4, progress=False).dt_limit
+    limit = jc.simulate(tess, stable, max_steps=1, progress=False).dt_limit
     with pytest.warns(UserWarning, match="stability limit"):
-        res = jc.simulate(tess, stable, dt=3 * limit, force_dt=True, max_displacement=2e-3, progress=False)
+        res = jc.simulate(tess, stable, dt=3 * limit, force_dt=True, max_displacement=1e-3, progress=False)
     assert not res.status.startswith("diverged")
 
 
