@@ -12,7 +12,7 @@ import math
 
 from ._checks import check_integer, check_real
 
-__all__ = ["Wall", "Solver", "Scene", "default_bond_damping", "default_solver", "DEFAULT_ITERATIONS"]
+__all__ = ["Wall", "Solver", "Scene", "default_bond_forces", "default_bond_damping", "default_solver", "DEFAULT_ITERATIONS"]
 
 _CASES = ("A", "B")
 _METHODS = ("jacobi", "apgd", "chebyshev")
@@ -134,18 +134,17 @@ class Scene:
             free dynamics, for tests).
         case: ``"A"`` or ``"B"``, the paper's material case that ``Params()`` defaults follow.
         bond_tangential: bonds have tangential springs/dashpots and break in shear (case A).
-        bond_forces: ``"points"`` (the paper's wording): the forces act at the cohesion
-            points only, so each cell turns freely about its seed (only the face contacts stop
-            it); with tangential forces the couple of a bond about the pair does not vanish,
-            so the bonds conserve neither energy nor angular momentum, and in case A the
-            scheme creates energy, up to many times the walls' work by the peak.
-            ``"energy"``: forces and moments are the exact gradient of the same bond energy
-            (the frame turns with the pair's mean rotation) and the dashpots act on the
+        bond_forces: ``"energy"``: forces and moments are the exact gradient of the bond
+            energy (the frame turns with the pair's mean rotation) and the dashpots act on the
             stretch rates: conservative and angular-momentum conserving; the frame then
-            resists the rotation of a cell about its seed. Default: "points"; in case A
-            "energy" is the sound choice (in case B, without tangential springs, "points"
-            conserves energy to 0.3 % of the work; the measurements: benchmarks/RESULTS.md,
-            "Bond forces in case A").
+            resists the rotation of a cell about its seed. ``"points"`` (the paper's wording):
+            the forces act at the cohesion points only, so each cell turns freely about its
+            seed (only the face contacts stop it); with tangential springs the couple of a bond
+            about the pair does not vanish, so the bonds conserve neither energy nor angular
+            momentum, and in case A the scheme creates energy, up to many times the walls'
+            work by the peak. Default (None): ``default_bond_forces``: "energy" in case A,
+            "points" in case B (without tangential springs "points" conserves energy to 0.3 %
+            of the work; the measurements: benchmarks/RESULTS.md, "Bond forces in case A").
         bond_damping: ``"explicit"`` (the paper's scheme: the dashpots act with the
             start-of-step velocities, and the per-bond critical damping then bounds dt well
             below the undamped limit) or ``"implicit"``: the dashpot impulses
@@ -189,7 +188,7 @@ class Scene:
     walls: tuple[Wall, ...]
     case: str = "A"
     bond_tangential: bool = True
-    bond_forces: str = "points"
+    bond_forces: str | None = None
     bond_damping: str | None = None
     bond_breakage: str = "brittle"
     cell_friction: bool = False
@@ -211,6 +210,8 @@ class Scene:
         if len(set(names)) != len(names):
             raise ValueError(f"wall names must be unique, got {names}")
         _check_case(self.case)
+        if self.bond_forces is None:
+            object.__setattr__(self, "bond_forces", default_bond_forces(self.case))
         if self.bond_forces not in _BOND_FORCES:
             raise ValueError(f"bond_forces must be one of {_BOND_FORCES}, got {self.bond_forces!r}")
         if self.bond_damping is None:
@@ -287,11 +288,13 @@ class Scene:
 
     def replace(self, **changes) -> "Scene":
         """A copy with ``changes``. A new ``case`` brings its model terms (``case_terms``), and
-        bond damping or solver equal to its default follows the fields it depends on (case,
-        bond damping), except for the fields that ``changes`` names."""
+        bond forces, bond damping or solver equal to its default follows the fields it depends
+        on (case, bond damping), except for the fields that ``changes`` names."""
         if changes.get("case", self.case) != self.case:
             changes = {**case_terms(changes["case"]), **changes}
         defaults = {}
+        if self.bond_forces == default_bond_forces(self.case):
+            defaults["bond_forces"] = None
         if self.bond_damping == default_bond_damping(self.case):
             defaults["bond_damping"] = None
         if self.solver == default_solver(self.case, self.bond_damping):
@@ -325,12 +328,21 @@ def _check_case(case):
         raise ValueError(f"case must be one of {_CASES}, got {case!r}")
 
 
+# The default bond forces per case (benchmarks/RESULTS.md, "Bond forces in case A").
+_CASE_FORCES = {"A": "energy", "B": "points"}
 # The default bond damping per case (benchmarks/RESULTS.md, "Error against run time").
 _CASE_DAMPING = {"A": "implicit", "B": "explicit"}
 # APGD iterations per step of the default solver, per (case, bond damping): the one home of
 # these counts (chosen on the error-against-run-time study, benchmarks/RESULTS.md).
 DEFAULT_ITERATIONS = {("A", "implicit"): 200, ("A", "explicit"): 100, ("B", "implicit"): 500,
                       ("B", "explicit"): 1000}
+
+
+def default_bond_forces(case: str) -> str:
+    """The case's default bond-force model: the energy form in case A (the points form creates
+    energy with tangential springs), the points form (the paper's wording) in case B."""
+    _check_case(case)
+    return _CASE_FORCES[case]
 
 
 def default_bond_damping(case: str) -> str:

@@ -246,9 +246,10 @@ def _cmd_reproduce(args) -> int:
         print(f"wrote {path} and the figures in {args.out}")
         return 0
     alphas = PAPER_ALPHAS if args.alphas is None else tuple(np.radians(args.alphas))
-    print(f"the paper's study at N = {args.cells}, {args.replicates} replicate(s), alphas "
+    cases = tuple(dict.fromkeys(args.cases))
+    print(f"the paper's study at N = {args.cells}, {args.replicates} replicate(s), cases {' '.join(cases)}, alphas "
           f"{np.round(np.degrees(alphas), 1).tolist()} deg, sizes {args.sizes or []}")
-    study = run_study(args.cells, args.replicates, alphas=alphas, sizes=tuple(args.sizes or ()),
+    study = run_study(args.cells, args.replicates, alphas=alphas, sizes=tuple(args.sizes or ()), cases=cases,
                       batch_size=args.batch_size, processes=_layout(args))
     study.command = " ".join(["jaxcrush reproduce"] + sys.argv[2:]) if args.command_line is None else args.command_line
     path = write_report(study, args.out)
@@ -318,6 +319,9 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--replicates", type=int, default=3, help="replicate tessellations (seeds 0, 1, ...)")
     rep.add_argument("--alphas", type=float, nargs="+", default=None,
                      help="lateral-contact half angles in degrees (default: 0 to 60 in steps of 10)")
+    rep.add_argument("--cases", choices=["A", "B"], nargs="+", default=["A", "B"],
+                     help="the material cases of the alpha sweep (the size sweep and the four-contact runs are "
+                          "case A's; claims that compare the cases need both)")
     rep.add_argument("--sizes", type=int, nargs="+", default=None, help="N of the size sweep (alpha = 0, case A)")
     rep.add_argument("--out", default="reproduction", help="output directory")
     _add_layout_arguments(rep)

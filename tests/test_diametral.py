@@ -74,23 +74,25 @@ def test_implicit_dashpots_follow_the_explicit_curve_at_a_larger_step(small):
     exp, imp = runs["explicit"], runs["implicit"]
     assert imp.dt > 4 * exp.dt
     assert imp.broken_count.sum() == 0 and exp.broken_count.sum() == 0
-    late = imp.top_displacement > 2e-4
+    # Compared where both ran (np.interp would hold the explicit run's last value beyond it).
+    late = (imp.top_displacement > 2e-4) & (imp.top_displacement <= exp.top_displacement[-1])
+    assert late.sum() >= 5
     ref = np.interp(imp.top_displacement[late], exp.top_displacement, exp.wall_normal_force[:, 0])
     np.testing.assert_allclose(imp.wall_normal_force[late, 0], ref, rtol=0.01)
     # The step still closes the momentum balance and the walls' forces agree.
     np.testing.assert_allclose(imp.wall_normal_force[late, 1], imp.wall_normal_force[late, 0], rtol=0.01)
 
 
-def crack_statistics(tess, res):
+def crack_statistics(tess, res, split_at=2.5):
     """Broken bonds at the peak: how many lie within 0.1 d of x = 0, and how many right under
-    the walls (|y| > 0.4); and the fragment masses at 2.5 delta_crit."""
+    the walls (|y| > 0.4); and the fragment masses at ``split_at`` delta_crit."""
     peak = int(np.argmax(res.wall_normal_force[:, 0]))
     step_at = (peak + 1) * res.record_every
     broken = (res.bond_break_step >= 0) & (res.bond_break_step < step_at)
     x = tess.face_centroid[broken]
     near = np.mean(np.abs(x[:, 0]) < 0.1)
     under = np.mean(np.abs(x[:, 1]) > 0.4)
-    late = min(int(np.searchsorted(res.top_displacement, 2.5 * res.delta_crit)), len(res.time) - 1)
+    late = min(int(np.searchsorted(res.top_displacement, split_at * res.delta_crit)), len(res.time) - 1)
     late = (late + 1) * res.record_every
     intact = ~((res.bond_break_step >= 0) & (res.bond_break_step < late))
     p, q = tess.face_cells[intact].T
@@ -104,12 +106,12 @@ def crack_statistics(tess, res):
 
 @pytest.mark.slow
 def test_diametral_failure_pattern_n500():
-    # N = 500 (seed 1): 218 s on one core against 1069 s for the N = 1000 grain this test used
-    # before, which held one test worker for 18 of the suite's 29 minutes. Measured here: 99 %
-    # of the bonds broken at the peak within 0.1 d of x = 0, 21 % under the walls, two halves
-    # of 0.49 of the mass each at 2.5 delta_crit.
+    # N = 500 (seed 1, the energy-form bond forces of case A): all of the bonds broken at the
+    # peak within 0.1 d of x = 0, 29 % under the walls; the crack percolates at 3.1
+    # delta_crit (0.21 Fmax), two halves of 0.49 and 0.45 of the mass by 4.4 delta_crit.
+    # (The "points" form split it by 2.5 delta_crit.)
     tess = jc.tessellate_cylinder(500, seed=1)
-    res = jc.simulate(tess, jc.Scene.diametral("A"), max_displacement=2.5e-3, stop_after_peak=None,
+    res = jc.simulate(tess, jc.Scene.diametral("A"), max_displacement=5e-3, stop_after_peak=None,
                       progress=False)
     force = res.wall_normal_force[:, 0]
     peak = int(np.argmax(force))
@@ -118,11 +120,11 @@ def test_diametral_failure_pattern_n500():
     assert res.broken_count[: peak // 3].sum() == 0
     after = res.top_displacement > 1.5 * res.delta_crit
     assert force[after].max() < 0.9 * res.fmax
-    n_broken, near, under, mass, side = crack_statistics(tess, res)
+    n_broken, near, under, mass, side = crack_statistics(tess, res, split_at=4.0)
     assert n_broken > 10
     assert near > 0.7, f"only {near:.0%} of the bonds broken at the peak lie near x = 0"
     assert under < 0.5, f"{under:.0%} of the bonds broken at the peak lie under the walls"
-    # Split by 2.5 delta_crit: two main fragments, one each side of x = 0 (secondary cracks,
+    # Split by 4 delta_crit: two main fragments, one each side of x = 0 (secondary cracks,
     # e.g. a wedge under a wall, may chip off smaller pieces; which ones depends on the last
     # bits of the arithmetic after the peak).
     assert mass[1] > 0.2 and mass[0] + mass[1] > 0.7, mass[:4]

@@ -96,10 +96,14 @@ def central_difference(objective, params, name, rel=1e-7):
 def test_derivatives_match_central_differences(sensitivity200, name):
     objective, fwd, _ = sensitivity200
     fd = central_difference(objective, PARAMS, name)
-    if name == "sigma_n":
-        # Case A's bonds break in shear first here: the tensile strength does not act before
-        # the first drop, exactly (the ramp starts at 97.5 % of the strength).
-        assert fd == 0.0 and fwd.grad[name] == 0.0
+    if fd == 0.0:
+        # A strength no bond's load reaches the ramp of (97.5 % of it) before the first drop
+        # does not act, exactly: then no bond broke in that mode in the window.
+        assert name in ("sigma_n", "sigma_t") and fwd.grad[name] == 0.0
+        run = objective.runs[0]
+        mode = 0 if name == "sigma_n" else (1, 2)
+        window = (run.bond_break_step >= 0) & (run.bond_break_step < objective.n_records * objective.record_every)
+        assert not np.isin(run.bond_break_mode[window], mode).any()
         return
     # Every other parameter moves Fmax: a zero derivative would pass a relative test trivially.
     assert abs(fd) * getattr(PARAMS, name) > 1e-2 * fwd.fmax, (name, fd)
@@ -142,7 +146,8 @@ def test_implicit_solver_derivative(grain):
     central differences of a converged solve (Jacobi 1000) it is exact (measured: within
     1e-4 of the unrolled derivative); with Jacobi 30 it differs from the exact (unrolled)
     derivative by as much as the solve is from converged (measured 5e-5 to 3e-3 here)."""
-    wrt = ("k_n", "sigma_t", "mu_walls")
+    # The tensile strength: with case A's energy-form bonds this grain first breaks in tension.
+    wrt = ("k_n", "sigma_n", "mu_walls")
 
     def scene(iterations, derivative):
         solver = jc.Solver(method="jacobi", max_iter=iterations, derivative=derivative)

@@ -13,7 +13,7 @@ from jaxcrush.cli import _write_crack_series
 from jaxcrush.dynamics.scan import kinetic_energy
 from jaxcrush.model.prepare import prepare
 
-CHUNK = 7  # records per chunk: the stops below fall inside a chunk
+CHUNK = 9  # records per chunk: the stops below (67 and 56 records) fall inside a chunk
 CONTROL = dict(max_displacement=2e-2, stop_after_peak=0.5, records_per_chunk=CHUNK, progress=False)
 
 

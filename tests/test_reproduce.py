@@ -4,12 +4,14 @@ not the physics (that needs N in the thousands: docs/reproduction/)."""
 import dataclasses
 import math
 import pathlib
+import re
 
 import numpy as np
 import pytest
 
 from jaxcrush.study.claims import CLAIMS, evaluate_claims
 from jaxcrush.cli import main
+from jaxcrush.study.pictures import scene_groups
 from jaxcrush.study.report import FIGURES, write_report
 from jaxcrush.study.study import Study, run_study
 
@@ -52,11 +54,13 @@ def test_reproduce_command_writes_report_and_figures(tmp_path, capsys):
     out = tmp_path / "rep"
     # One process: the worker-process default of the command line is tested with sweep
     # (tests/test_cli.py); here it would only compile every program twice.
-    assert main(["reproduce", "--cells", "20", "--replicates", "1", "--alphas", "0", "--processes", "1",
+    assert main(["reproduce", "--cells", "20", "--replicates", "1", "--alphas", "0", "--cases", "A", "--processes", "1",
                  "--out", str(out)]) == 0
     report = (out / "report.md").read_text()
-    assert report.count("| **") == 13
-    assert "claim 5" not in report and "not run" in report  # no size sweep asked: claim 5 not run
+    assert report.count("| **") == 13 and "alpha sweep of case(s) A," in report
+    verdicts = {int(line.split("|")[1]): line.rsplit("**", 2)[1] for line in report.splitlines() if line.startswith("| ") and "| **" in line}
+    # No size sweep asked, no case B run: claims 5 and 4 not run.
+    assert verdicts[5] == verdicts[4] == "not run"
     for name in FIGURES:
         assert (out / name).stat().st_size > 1000
 
@@ -90,6 +94,8 @@ def test_size_sweep_takes_the_study_N_from_the_alpha_sweep(study):
     (dict(cells=40, replicates=0), "replicates must be an integer >= 1"),
     (dict(cells=40, replicates=1, alphas=(2.0,)), r"alphas must be a non-empty list in \[0, pi/2\)"),
     (dict(cells=40, replicates=1, sizes=(3,)), "sizes must be integers >= 20"),
+    (dict(cells=40, replicates=1, cases=()), r"cases must be a non-empty list of distinct cases"),
+    (dict(cells=40, replicates=1, cases=("A", "C")), r"cases must be .* got \['A', 'C'\]"),
     (dict(cells=40, replicates=1, batch_size=0), "batch_size must be None or an integer >= 1, got 0"),
 ])
 def test_bad_study_arguments_are_refused(kwargs, match):
@@ -103,8 +109,42 @@ def test_the_committed_study_redraws_its_committed_verdicts(tmp_path):
     assert main(["reproduce", "--study", str(committed / "study.npz"), "--out", str(tmp_path)]) == 0
 
     def verdicts(path):
-        return [line for line in path.read_text().splitlines() if line.endswith("** |")]
+        return re.findall(r"^\| (\d+) \|.*\| \*\*(pass|fail|not run)\*\* \|", path.read_text(), re.M)
 
     assert len(verdicts(tmp_path / "report.md")) == 13
     assert verdicts(tmp_path / "report.md") == verdicts(committed / "report.md")
-    assert [verdict for *_, verdict in evaluate_claims(Study.load(committed / "study.npz"))].count("pass") == 7
+    assert [verdict for *_, verdict in evaluate_claims(Study.load(committed / "study.npz"))].count("pass") == 5
+
+
+@pytest.mark.slow
+def test_break_records_match_the_broken_curve_and_draw_every_scene(study, tmp_path):
+    # The break record of every bond is the moment of the curves: at each record the bonds
+    # broken by then are the curve's count (one moment, two sources).
+    for r in study.runs:
+        counts = [int(np.sum((r.break_record >= 0) & (r.break_record <= i))) for i in range(len(r.broken))]
+        assert counts == list(r.broken), (r.kind, r.case, r.alpha)
+    write_report(study, tmp_path)
+    report = (tmp_path / "report.md").read_text()
+    groups = scene_groups(study)
+    assert len(groups) == len({(r.kind, r.case, r.alpha, r.shift, r.n_cells) for r in study.runs})
+    for key in groups:
+        assert (tmp_path / "scenes" / f"{key}.png").stat().st_size > 10_000
+        assert f"(scenes/{key}.png)" in report
+    # Claim 12 links its one scene (4 contacts shifted by zeta0).
+    row = next(line for line in report.splitlines() if line.startswith("| 12 |"))
+    assert row.count("(scenes/") == 1 and "shift1_" in row
+
+
+def test_a_study_saved_without_break_records_reports_without_pictures(tmp_path):
+    # Studies saved before break records were kept load (the field absent) and report
+    # without pictures.
+    committed = Study.load(pathlib.Path(__file__).parent.parent / "docs" / "reproduction" / "study.npz")
+    old = dataclasses.replace(committed, runs=[dataclasses.replace(r, break_record=None) for r in committed.runs])
+    old.save(tmp_path / "old.npz")
+    with np.load(tmp_path / "old.npz") as data:
+        assert not any(k.endswith("/break_record") for k in data.files)
+    old = Study.load(tmp_path / "old.npz")
+    assert all(r.break_record is None for r in old.runs)
+    write_report(old, tmp_path)
+    assert "No scene pictures" in (tmp_path / "report.md").read_text()
+    assert not any((tmp_path / "scenes").iterdir())

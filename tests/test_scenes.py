@@ -52,12 +52,16 @@ def test_the_default_numerics_follow_the_case():
     # change only the fields they name.
     assert jc.default_bond_damping("A") == "implicit"
     assert jc.default_bond_damping("B") == "explicit"
+    # Case A's tangential springs make the "points" forces create energy: the energy form
+    # there; case B keeps the paper's wording (benchmarks/RESULTS.md, "Bond forces in case A").
+    assert (jc.default_bond_forces("A"), jc.default_bond_forces("B")) == ("energy", "points")
     assert jc.default_solver("A", "explicit").max_iter < jc.default_solver("A").max_iter < jc.default_solver("B").max_iter
     for case in ("A", "B"):
         damping, expected = jc.default_bond_damping(case), jc.default_solver(case)
         for scene in (jc.Scene.diametral(case), jc.Scene.three_contacts(0.5, case), jc.Scene.four_contacts(case=case),
                       jc.Scene(walls=(), case=case)):
             assert (scene.bond_damping, scene.solver) == (damping, expected)
+            assert scene.bond_forces == jc.default_bond_forces(case)
         spec, = expand(parse_config({"scene": {"case": case, "solver_tol": 1e-4}}))
         assert spec.scene.solver == jc.Solver(max_iter=expected.max_iter, tol=1e-4)
         spec, = expand(parse_config({"scene": {"case": case, "bond_damping": "explicit", "solver_tol": 1e-4}}))
@@ -74,6 +78,8 @@ def test_the_default_numerics_follow_the_case():
     assert jc.Scene.diametral("A").replace(bond_damping="explicit") == paper
     assert jc.Scene.diametral("A", solver=own).replace(case="B").solver == own
     assert jc.Scene.diametral("A").replace(case="B", cell_friction=False).cell_friction is False
+    assert jc.Scene.diametral("A", bond_forces="points").replace(case="B").bond_forces == "points"
+    assert jc.Scene.diametral("B", bond_forces="energy").replace(case="A").bond_forces == "energy"
     assert paper.replace(theta=0.9).solver == paper.solver
 
 

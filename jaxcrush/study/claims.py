@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-__all__ = ["CLAIMS", "evaluate_claims"]
+__all__ = ["CLAIMS", "evaluate_claims", "claim_runs"]
 
 
 def _mean(values):
@@ -229,28 +229,46 @@ def _contacts_strength(study):
     return text, _verdict(ok)
 
 
+_SIX = math.pi / 6 - 1e-9
+# Each claim: (number, text, check, the runs it judges: a predicate, for the report's pictures).
 CLAIMS = (
-    (1, "Quasi-brittle: a linear part, a peak, a gentle decay; no breaks at small displacement.", _quasi_brittle),
-    (2, "alpha = 0: a vertical (diametral) crack, initiated inside near x = 0.", _diametral_crack),
+    (1, "Quasi-brittle: a linear part, a peak, a gentle decay; no breaks at small displacement.", _quasi_brittle,
+     lambda r: r.kind == "alpha" and r.case == "A" and r.alpha == 0),
+    (2, "alpha = 0: a vertical (diametral) crack, initiated inside near x = 0.", _diametral_crack,
+     lambda r: r.kind == "alpha" and r.alpha == 0),
     (3, "The force peak is crack initiation; percolation needs about twice delta_crit (three contacts: "
-        "over before twice the peak displacement).", _peak_is_initiation),
-    (4, "Case B: higher Fmax, slower post-peak decay, slower growth of broken bonds.", _case_b),
-    (5, "Fmax and delta_crit converge with N; the scatter shrinks.", _convergence),
+        "over before twice the peak displacement).", _peak_is_initiation,
+     lambda r: r.kind == "alpha" and (r.alpha == 0 or r.alpha >= _SIX)),
+    (4, "Case B: higher Fmax, slower post-peak decay, slower growth of broken bonds.", _case_b,
+     lambda r: r.kind == "alpha" and r.alpha == 0),
+    (5, "Fmax and delta_crit converge with N; the scatter shrinks.", _convergence,
+     lambda r: r.kind == "size" or (r.kind == "alpha" and r.case == "A" and r.alpha == 0)),
     (6, "Three contacts: two cracks from the top contact to the lateral contacts (inverted Y), starting "
-        "in the upper part.", _inverted_y),
-    (7, "Fmax increases with alpha for both cases; the gap between B and A grows with alpha.", _alpha_trend),
-    (8, "delta_crit varies little with alpha; case B reduces its variation.", _delta_flat),
+        "in the upper part.", _inverted_y, lambda r: r.kind == "alpha" and r.alpha >= _SIX),
+    (7, "Fmax increases with alpha for both cases; the gap between B and A grows with alpha.", _alpha_trend,
+     lambda r: r.kind == "alpha"),
+    (8, "delta_crit varies little with alpha; case B reduces its variation.", _delta_flat,
+     lambda r: r.kind == "alpha"),
     (9, "Before the first crack the two lateral contacts carry equal forces; the symmetry breaks with "
-        "the crack.", _lateral_symmetry),
-    (10, "A damage zone about 0.3 d wide beside the main crack.", _damage_zone),
+        "the crack.", _lateral_symmetry, lambda r: r.kind == "alpha" and r.alpha > 0),
+    (10, "A damage zone about 0.3 d wide beside the main crack.", _damage_zone,
+     lambda r: r.kind == "alpha" and r.alpha == 0),
     (11, "Four contacts touching from the start: no central crack; the lateral forces exceed the bottom "
-         "force.", _four_unshifted),
+         "force.", _four_unshifted, lambda r: r.kind == "four" and r.shift == 0),
     (12, "Four contacts with the laterals shifted by zeta0: a diametral crack; the bottom force exceeds "
-         "the lateral ones; top and bottom forces equal until the laterals touch.", _four_shifted),
-    (13, "The strength increases with the number of contacts.", _contacts_strength),
+         "the lateral ones; top and bottom forces equal until the laterals touch.", _four_shifted,
+     lambda r: r.kind == "four" and r.shift == 1),
+    (13, "The strength increases with the number of contacts.", _contacts_strength,
+     lambda r: (r.kind == "alpha" and r.case == "A") or (r.kind == "four" and r.shift == 0)),
 )
 
 
 def evaluate_claims(study) -> list[tuple[int, str, str, str]]:
     """``[(number, claim, evidence, verdict)]`` for every claim."""
-    return [(number, text, *check(study)) for number, text, check in CLAIMS]
+    return [(number, text, *check(study)) for number, text, check, _ in CLAIMS]
+
+
+def claim_runs(study, number: int) -> list:
+    """The runs that claim ``number`` judges (in the study's order)."""
+    judged = {n: select for n, _, _, select in CLAIMS}[number]
+    return [r for r in study.runs if judged(r)]

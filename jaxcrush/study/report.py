@@ -12,7 +12,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from .._version import __version__  # noqa: E402
-from .claims import evaluate_claims  # noqa: E402
+from .claims import claim_runs, evaluate_claims  # noqa: E402
+from .pictures import draw_scene, scene_groups, scene_key, scene_label  # noqa: E402
 
 __all__ = ["write_report", "FIGURES"]
 
@@ -132,23 +133,38 @@ def write_report(study, out) -> pathlib.Path:
     _pipi(study, out / "pipi.png")
     _four(study, out / "patterns_4pts.png", out / "forces_4points_cent.png")
     claims = evaluate_claims(study)
+    (out / "scenes").mkdir(exist_ok=True)
+    groups = scene_groups(study)
+    drawn = {key for key, runs in groups.items() if draw_scene(runs, out / "scenes" / f"{key}.png")}
+
+    def links(number):
+        keys = list(dict.fromkeys(scene_key(r) for r in claim_runs(study, number)))
+        return " ".join(f"[{scene_label(groups[k][0])}](scenes/{k}.png)" for k in keys if k in drawn) or "-"
 
     lines = [
         "# Reproduction report", "",
-        f"jaxcrush {__version__}; {study.cells} cells, {study.replicates} replicate(s), alphas "
+        f"jaxcrush {__version__}; {study.cells} cells, {study.replicates} replicate(s), alpha sweep of case(s) "
+        f"{' '.join(sorted({r.case for r in study.runs if r.kind == 'alpha'}))}, alphas "
         f"{np.round(np.degrees(study.alphas), 1).tolist()} deg, sizes {list(study.sizes)}; "
         f"{len(study.runs)} runs in {study.wall_time:.0f} s.",
         f"Command: `{study.command}`" if study.command else "", "",
-        "| # | claim of the paper | evidence | verdict |", "|---|---|---|---|",
+        "| # | claim of the paper | evidence | verdict | pictures of the runs judged |", "|---|---|---|---|---|",
     ]
-    lines += [f"| {n} | {text} | {evidence} | **{verdict}** |" for n, text, evidence, verdict in claims]
+    lines += [f"| {n} | {text} | {evidence} | **{verdict}** | {links(n)} |" for n, text, evidence, verdict in claims]
     lines += ["", "## Runs", "", "| kind | case | alpha deg | shift / zeta0 | N | replicate | Fmax | delta_crit "
-              "| pattern | percolation / delta_crit | run s |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+              "| pattern | percolation / delta_crit | how it ended | run s |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in study.runs:
         lines.append(f"| {r.kind} | {r.case} | {math.degrees(r.alpha):.1f} | {r.shift:g} | {r.n_cells} | "
                      f"{r.replicate} | {r.fmax:.4g} | {r.delta_crit:.3g} | {r.pattern} | "
-                     f"{r.percolation / r.delta_crit:.2f} | {r.wall_time:.0f} |")
+                     f"{r.percolation / r.delta_crit:.2f} | {r.status} | {r.wall_time:.0f} |")
     lines += ["", "Figures: " + ", ".join(f"`{f}`" for f in FIGURES), ""]
+    if drawn:
+        lines += ["## Scenes", "", "Each replicate: the cross-section seen along the axis at the first peak and at "
+                  "the end (broken faces coloured by the top displacement at break, cells filled by fragment, "
+                  "fragments above 10 % of the mass in colour), and every wall's force with the broken bonds.", ""]
+        lines += [f"### {scene_label(runs[0])}\n\n![{k}](scenes/{k}.png)\n" for k, runs in groups.items() if k in drawn]
+    else:
+        lines += ["No scene pictures: this study was saved without the runs' break records.", ""]
     path = out / "report.md"
     tmp = path.with_suffix(".md.tmp")
     tmp.write_text("\n".join(lines))

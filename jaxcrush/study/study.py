@@ -40,7 +40,10 @@ class RunSummary:
     ``wall_names``), ``broken [T]``. Crack: ``pattern``, ``percolation`` (top displacement, d;
     nan if none), ``damage_width`` (d), ``first_break`` (top displacement of the first break),
     ``first_break_xy [m, 2]`` (centroids of the faces broken in the first record with breaks),
-    ``peak_broken_xy [m, 2]`` (faces broken by the peak)."""
+    ``peak_broken_xy [m, 2]`` (faces broken by the peak), ``break_record [n_bonds]`` (the
+    record in which each bond broke, -1 if it held; None in studies saved before it was kept):
+    with the tessellation, regenerated from ``n_cells`` and ``replicate`` (its seed), the
+    pictures of ``study.pictures``."""
 
     kind: str
     case: str
@@ -65,6 +68,7 @@ class RunSummary:
     horizontal_displacement: np.ndarray  # [n_cells] final x displacement (figure "pipi")
     centroid_xy: np.ndarray  # [n_cells, 2]
     wall_time: float
+    break_record: np.ndarray | None = None
 
 
 @dataclasses.dataclass
@@ -94,6 +98,8 @@ class Study:
         for i, run in enumerate(self.runs):
             for field in dataclasses.fields(RunSummary):
                 value = getattr(run, field.name)
+                if value is None:
+                    continue
                 arrays[f"{i}/{field.name}"] = np.asarray(list(value) if field.name == "wall_names" else value)
         path = pathlib.Path(path)
         tmp = path.with_name(path.name + ".tmp")
@@ -107,8 +113,10 @@ class Study:
             with np.load(path, allow_pickle=False) as data:
                 meta = json.loads(str(data["meta"]))
                 count = len({k.split("/")[0] for k in data.files if k != "meta"})
+                # Fields added later (with a default) may be absent from older studies.
                 runs = [RunSummary(**{f.name: _restore(f.name, data[f"{i}/{f.name}"])
-                                      for f in dataclasses.fields(RunSummary)}) for i in range(count)]
+                                      for f in dataclasses.fields(RunSummary) if f"{i}/{f.name}" in data.files
+                                      or f.default is dataclasses.MISSING}) for i in range(count)]
         except (OSError, EOFError, KeyError, ValueError, TypeError, zipfile.BadZipFile) as err:
             raise ValueError(f"{path} is not a study written by Study.save ({err})") from None
         return cls(cells=meta["cells"], replicates=meta["replicates"], alphas=tuple(meta["alphas"]),
@@ -161,6 +169,7 @@ def summarise(tess, res, kind, case, alpha, replicate, shift=0.0) -> RunSummary:
         first_break_xy=first_xy, peak_broken_xy=tess.face_centroid[at_peak][:, :2],
         horizontal_displacement=res.displacement[:, 0], centroid_xy=tess.centroid[:, :2],
         wall_time=res.wall_time,
+        break_record=np.where(final, res.bond_break_step // res.record_every, -1).astype(np.int32),
     )
 
 
@@ -171,7 +180,8 @@ def _scene_alpha(kind, alpha):
 def run_study(cells: int, replicates: int, alphas: Sequence[float] = PAPER_ALPHAS, sizes: Sequence[int] = (),
               four_alpha: float = math.pi / 4, cases: Sequence[str] = ("A", "B"), log: Callable[[str], None] = print,
               batch_size: int | None = None, **run_control) -> Study:
-    """Run the study; ``sizes`` adds the size sweep (alpha = 0, case A) at those N.
+    """Run the study; ``cases``: the alpha sweep's material cases; ``sizes`` adds the size
+    sweep (alpha = 0, case A) at those N.
 
     Every run is a member of ``simulate_ensemble`` (``batch_size`` members vmapped together,
     default one per device, sharded over the devices), in two passes: first the alpha sweep,
@@ -187,6 +197,9 @@ def run_study(cells: int, replicates: int, alphas: Sequence[float] = PAPER_ALPHA
     bad = [a for a in alphas if not (0 <= a < math.pi / 2)]
     if bad or not alphas:
         raise ValueError(f"alphas must be a non-empty list in [0, pi/2) radians, got {list(alphas)}")
+    cases = tuple(cases)
+    if not cases or any(c not in ("A", "B") for c in cases) or len(set(cases)) != len(cases):
+        raise ValueError(f"cases must be a non-empty list of distinct cases from ('A', 'B'), got {list(cases)}")
     for n in sizes:
         if not (isinstance(n, int) and n >= 20):
             raise ValueError(f"sizes must be integers >= 20, got {list(sizes)}")
