@@ -123,7 +123,7 @@ def test_a_shift_in_zeta0_runs_the_unshifted_scene_first():
     """zeta0 is the unshifted run's delta_crit, found by simulate and, once per grain, by
     simulate_ensemble; the shifted laterals carry nothing until the grain reaches them."""
     tess = jc.tessellate_cylinder(24, seed=1)
-    control = dict(max_displacement=4e-3, progress=False)
+    control = dict(max_displacement=6e-3, progress=False)
     base = jc.simulate(tess, jc.Scene.four_contacts(), **control)
     assert base.status == "force drop" and math.isnan(base.zeta0)
     shifted = jc.simulate(tess, jc.Scene.four_contacts(gap=0.5, gap_unit="zeta0"), **control)
