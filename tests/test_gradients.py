@@ -146,8 +146,10 @@ def test_implicit_solver_derivative(grain):
     central differences of a converged solve (Jacobi 1000) it is exact (measured: within
     1e-4 of the unrolled derivative); with Jacobi 30 it differs from the exact (unrolled)
     derivative by as much as the solve is from converged (measured 5e-5 to 3e-3 here)."""
-    # The tensile strength: with case A's energy-form bonds this grain first breaks in tension.
-    wrt = ("k_n", "sigma_n", "mu_walls")
+    # Parameters that act within the 40 records (the rise of the force: with case A's
+    # energy-form bonds no bond of this grain reaches its strengths there, so neither
+    # strength acts, exactly).
+    wrt = ("k_n", "k_t", "mu_walls")
 
     def scene(iterations, derivative):
         solver = jc.Solver(method="jacobi", max_iter=iterations, derivative=derivative)
