@@ -13,6 +13,10 @@ import numpy as np
 __all__ = ["CLAIMS", "evaluate_claims", "claim_runs"]
 
 
+# alpha >= pi/6, with room for the round-off of degrees -> radians.
+_SIX = math.pi / 6 - 1e-9
+
+
 def _mean(values):
     values = [v for v in values if np.isfinite(v)]
     return float(np.mean(values)) if values else float("nan")
@@ -56,7 +60,7 @@ def _peak_is_initiation(study):
     # Percolation later than the peak: between 1.1 and 3 delta_crit at alpha = 0; three
     # contacts (alpha >= pi/6): before 2 delta_crit.
     runs = study.select(kind="alpha", alpha=0.0)
-    three = [r for r in study.runs if r.kind == "alpha" and r.alpha >= math.pi / 6 - 1e-9]
+    three = [r for r in study.runs if r.kind == "alpha" and r.alpha >= _SIX]
     if not runs:
         return "no alpha = 0 run", "not run"
     ratio = [r.percolation / r.delta_crit for r in runs]
@@ -98,7 +102,7 @@ def _convergence(study):
 
 def _inverted_y(study):
     # alpha >= pi/6: pattern "inverted Y", first breaks in the upper half (y > 0).
-    runs = [r for r in study.runs if r.kind == "alpha" and r.alpha >= math.pi / 6 - 1e-9]
+    runs = [r for r in study.runs if r.kind == "alpha" and r.alpha >= _SIX]
     if not runs:
         return "no run at alpha >= pi/6", "not run"
     patterns = [r.pattern for r in runs]
@@ -229,7 +233,6 @@ def _contacts_strength(study):
     return text, _verdict(ok)
 
 
-_SIX = math.pi / 6 - 1e-9
 # Each claim: (number, text, check, the runs it judges: a predicate, for the report's pictures).
 CLAIMS = (
     (1, "Quasi-brittle: a linear part, a peak, a gentle decay; no breaks at small displacement.", _quasi_brittle,

@@ -25,8 +25,6 @@ from .study import first_peak  # noqa: E402
 
 __all__ = ["scene_key", "scene_label", "scene_groups", "draw_scene"]
 
-# Fragments above this mass fraction get a colour of their own (the analysis' "main" rule).
-_MAIN = 0.1
 _FRAGMENT_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:pink", "tab:olive")
 
 
@@ -69,8 +67,9 @@ def _panel(ax, tess, outlines, run, upto: int, top_displacement, title: str):
     """Cells filled by fragment, broken faces coloured by the top displacement at break."""
     broken = (run.break_record >= 0) & (run.break_record <= upto)
     frags = fragments(tess, ~broken)
-    colours = [_FRAGMENT_COLOURS[f % len(_FRAGMENT_COLOURS)] if frags.mass[f] > _MAIN else "0.85"
-               for f in frags.label]
+    # Fragments are numbered by decreasing mass: the main ones (Fragments.main) come first.
+    main = frags.main()
+    colours = [_FRAGMENT_COLOURS[f % len(_FRAGMENT_COLOURS)] if f < main else "0.85" for f in frags.label]
     ax.add_collection(PolyCollection(outlines, facecolors=colours, edgecolors="none", alpha=0.18))
     faces = np.flatnonzero(broken)
     o = tess.face_vertex_offsets
@@ -87,7 +86,7 @@ def _panel(ax, tess, outlines, run, upto: int, top_displacement, title: str):
     ax.set_aspect("equal")
     ax.set_xticks([])
     ax.set_yticks([])
-    ax.set_title(f"{title}\n{len(faces)} broken, {frags.main(_MAIN)} fragment(s) > 10 %", fontsize=8)
+    ax.set_title(f"{title}\n{len(faces)} broken, {main} fragment(s) > 10 %", fontsize=8)
     return plt.cm.ScalarMappable(norm=norm, cmap="viridis")
 
 
