@@ -165,3 +165,42 @@ def test_stiff_compliant_contacts_recover_the_rigid_model():
         forces[kappa] = res.wall_normal_force[-1, 0]
     assert forces[1e9] == pytest.approx(forces[None], rel=2e-3)
     assert forces[1e2] < 0.9 * forces[None]  # softer contacts, a softer grain
+
+
+@pytest.mark.parametrize("case", ["A", "B"])
+def test_face_rows_are_the_gap_rates(case):
+    """The face points' normal rows, applied to cell velocities, give the rate of the gap that
+    ``contact_geometry`` measures, to round-off, here from its derivative along the motion (jvp),
+    in a configuration where the cells have turned apart (0.5 rad) and moved apart (1e-2 d), as
+    a loose cell does after its bonds broke: the gap turns with the frame (the pair's mean
+    rotation) and the rows must see it exactly, or the overlap corrections feed energy in."""
+    from scipy.spatial.transform import Rotation
+
+    from jaxcrush.dynamics import rotation as rot
+    from jaxcrush.dynamics.bonds import bond_geometry
+    from jaxcrush.dynamics.contacts import contact_geometry, relative_velocities
+
+    tess = jc.tessellate_cylinder(30, seed=4)
+    scene = jc.Scene.diametral(case)
+    model, params, _ = jc.init(tess, scene)
+    rng = np.random.default_rng(1)
+    n = tess.n_cells
+    turn = Rotation.from_rotvec(0.5 * rng.standard_normal((n, 3)) / np.sqrt(3))
+    quat = jnp.asarray(np.roll(turn.as_quat(), 1, axis=1))  # scalar first
+    disp = jnp.asarray(1e-2 * rng.standard_normal((n, 3)))
+    v, w = jnp.asarray(rng.standard_normal((n, 3))), jnp.asarray(rng.standard_normal((n, 3)))
+
+    def contacts_at(h):
+        # inv_inertia only scales the solver's steps, not the rows or the gaps.
+        u, q = disp + h * v, rot.integrate(quat, w, h)
+        return contact_geometry(model, params, scene, u, q, bond_geometry(model, u, q)[0], 0.0, model.inv_inertia)
+
+    rows = relative_velocities(model, contacts_at(0.0), jnp.concatenate([v, w], axis=1))[0][0]  # [b, k]
+
+    def gap(h):
+        return contacts_at(h).face_gap
+
+    _, rate = jax.jvp(gap, (0.0,), (1.0,))
+    mask = np.asarray(model.face_mask)
+    rows, rate = np.asarray(rows)[mask], np.asarray(rate)[mask]
+    np.testing.assert_allclose(rows, rate, rtol=1e-9, atol=1e-12)

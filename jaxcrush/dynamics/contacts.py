@@ -4,8 +4,9 @@ Every interior face carries contact points from the start, bonded or not (cohesi
 seeds leaves each cell free to spin about its seed; only the face contacts stop it). A face
 point is a material point of both cells, coincident in the reference configuration; its
 gap is the normal separation of the two copies, ``g = n . (x_q(V) - x_p(V))``, along the
-bond frame's normal. A wall point is a vertex of the grain's surface; its gap is its
-distance to the wall plane. Impulses are expressed in the point's frame (n, t, s) and act
+bond frame's normal, and its impulse acts at the midpoint of the two copies (where the
+relative velocity is the gap's rate, the frame's turn included). A wall point is a vertex
+of the grain's surface; its gap is its distance to the wall plane. Impulses are expressed in the point's frame (n, t, s) and act
 on q (and, opposite, on p) or on the cell touching the wall.
 """
 
@@ -24,7 +25,8 @@ __all__ = ["Contacts", "contact_geometry", "point_compliance"]
 class Contacts:
     """The contact problem of one step, frozen at the configuration where it is posed, in
     Jacobian form: a point's relative velocity along its frame row m is
-    ``e_m . (v_q - v_p) + g_q,m . w_q - g_p,m . w_p`` with ``g = arm x e_m``.
+    ``e_m . (v_q - v_p) + g_q,m . w_q - g_p,m . w_p`` with ``g = arm x e_m``, the arms from the
+    centroids to the point (for a face point, the midpoint of its two copies).
 
     The rows are component tuples (``dynamics.vec``: the solver's loop reads every component as a
     contiguous array, which XLA:CPU vectorises, and the reverse pass adds their cotangents
@@ -100,7 +102,21 @@ def contact_geometry(model, params, scene, displacement, rotation, bond_frame, t
     sep = vec.add(vec.sub(dq, dp), vec.sub(change[1], change[0]))
     frame = tuple(on_faces(bond_frame[m]) for m in range(m_f))
     face_gap = vec.dot(sep, frame[0])
-    ang = tuple(tuple(vec.cross(arm[s], e) for e in frame) for s in (0, 1))
+    # Each point's impulse acts at the midpoint of its two copies (its relative velocity there is
+    # the slip of the friction rows), and the normal row is the gap's exact rate: the gap turns
+    # with the frame, the pair's mean rotation, whose angular velocity is A w_p + B w_q
+    # (rotation.mean_rotation_rate; A = B = I/2 when the cells turn alike, which the midpoint
+    # arms already carry). Rows that missed the turn, dn/dt . sep, let each overlap correction
+    # feed energy into a cell that has turned and moved apart after its bonds broke (the late
+    # divergence, benchmarks/late_divergence.py).
+    half = vec.scale(0.5, sep)
+    arm = (vec.add(arm[0], half), vec.sub(arm[1], half))
+    ang = [[vec.cross(arm[s], e) for e in frame] for s in (0, 1)]
+    turn = vec.cross(frame[0], sep)
+    weight, half_turn = rot.mean_rotation_rate(rp, rq), vec.scale(0.5, turn)
+    ang[0][0] = vec.sub(ang[0][0], vec.sub(rot.rate_adjoint(weight[0], turn), half_turn))
+    ang[1][0] = vec.add(ang[1][0], vec.sub(rot.rate_adjoint(weight[1], turn), half_turn))
+    ang = tuple(tuple(rows) for rows in ang)
     face_w = (inv_mass[p] + inv_mass[q])[:, None] + sum(
         vec.dot(ang[s][0], vec.matvec(inv_s, ang[s][0])) for s, inv_s in ((0, ip), (1, iq)))
 

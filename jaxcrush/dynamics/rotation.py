@@ -13,7 +13,7 @@ import jax.numpy as jnp
 from . import vec
 
 __all__ = ["quat_mul", "quat_exp", "rotate_minus_identity", "rotate", "matrix", "matrix_minus_identity",
-           "mean_rotation", "integrate"]
+           "mean_rotation", "mean_rotation_rate", "rate_adjoint", "integrate"]
 
 
 def quat_mul(a, b) -> tuple:
@@ -81,6 +81,28 @@ def mean_rotation(qa, qb) -> tuple:
     m = tuple(a + sign * b for a, b in zip(qa, qb))
     norm = jnp.sqrt(_dot4(m, m))
     return tuple(c / norm for c in m)
+
+
+def mean_rotation_rate(qa, qb) -> tuple:
+    """The mean rotation's angular velocity in those of ``qa`` and ``qb`` (all world frame):
+    ``omega_mid = A omega_a + B omega_b`` exactly, with ``A = c_a0 I - [c_a]x`` for the
+    returned quaternions ``(c_a, c_b)`` (``c_a + c_b = 1``; ``1/2`` each for ``qa == qb``).
+
+    From ``q_mid = s / |s|``, ``s = qa +- qb`` and ``dq/dt = (0, omega) q / 2``:
+    ``omega_mid = 2 vec(ds/dt s*) / |s|^2``, so ``c_a = qa s* / |s|^2``, ``c_b = +-qb s* / |s|^2``.
+    """
+    qa, qb = vec.parts(qa), vec.parts(qb)
+    sign = jnp.where(_dot4(qa, qb) < 0, -1.0, 1.0).astype(qa[0].dtype)
+    s = tuple(a + sign * b for a, b in zip(qa, qb))
+    conj = tuple(c / _dot4(s, s) for c in (s[0], -s[1], -s[2], -s[3]))
+    return quat_mul(qa, conj), tuple(sign * c for c in quat_mul(qb, conj))
+
+
+def rate_adjoint(c, m) -> tuple:
+    """``A^T m = c_0 m + c x m`` for a weight ``c`` of ``mean_rotation_rate``: the vector whose
+    dot with ``omega_a`` is ``(A omega_a) . m``."""
+    c = vec.parts(c)
+    return vec.add(vec.scale(c[0], m), vec.cross(c[1:], m))
 
 
 def _dot4(a, b):
