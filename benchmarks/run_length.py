@@ -1,0 +1,67 @@
+"""How a study run's end depends on its run length (issue 27, claims 3, 6 and 12): one scene of
+the reproduction study run with the study's run control (to 5 % of Fmax) but a later
+displacement cap, its summary as the study would give it, and the crack pattern both at the
+study's cap and at the end of the longer run.
+
+    PYTHONPATH=. python benchmarks/run_length.py --scene alpha --alpha 60 --seed 2 --cap 1.2e-2
+    PYTHONPATH=. python benchmarks/run_length.py --scene four --shift 1 --zeta0 0.000908 --seed 1 --cap 1.2e-2
+
+(``--zeta0``: the unshifted four-contact run's delta_crit for that seed, from the study's
+runs table).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+
+import jax
+import numpy as np
+
+jax.config.update("jax_enable_x64", True)
+
+import jaxcrush as jc  # noqa: E402
+from jaxcrush.study.analysis import broken_before, classify_pattern  # noqa: E402
+from jaxcrush.study.study import summarise  # noqa: E402
+
+from _machine import describe_machine  # noqa: E402
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--cells", type=int, default=500)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--scene", choices=["alpha", "four"], default="alpha")
+    ap.add_argument("--alpha", type=float, default=60.0, help="degrees (alpha scenes; 0: the diametral one)")
+    ap.add_argument("--shift", type=float, default=1.0, help="the four-contact laterals' gap, in zeta0")
+    ap.add_argument("--zeta0", type=float, default=None, help="four-contact scenes: zeta0 (d)")
+    ap.add_argument("--study-cap", type=float, default=6e-3, help="the study's displacement cap (d)")
+    ap.add_argument("--cap", type=float, default=1.2e-2, help="this run's displacement cap (d)")
+    args = ap.parse_args()
+    describe_machine()
+    tess = jc.tessellate_cylinder(args.cells, seed=args.seed)
+    if args.scene == "four":
+        if args.zeta0 is None:
+            ap.error("--scene four needs --zeta0")
+        alpha, shift = math.pi / 4, args.shift
+        scene = jc.Scene.four_contacts(alpha, "A", gap=shift, gap_unit="zeta0").with_zeta0(args.zeta0)
+    else:
+        alpha, shift = math.radians(args.alpha), 0.0
+        scene = jc.Scene.three_contacts(alpha, "A") if alpha else jc.Scene.diametral("A")
+    t0 = time.perf_counter()
+    res = jc.simulate(tess, scene, stop_after_peak=0.05, max_displacement=args.cap, progress=False)
+    s = summarise(tess, res, args.scene, "A", alpha, args.seed, shift)
+    pattern_alpha = None if (args.scene == "alpha" and alpha == 0) else alpha
+    at_cap = int(np.searchsorted(res.top_displacement, args.study_cap))
+    study_end = broken_before(res.bond_break_step, (at_cap + 1) * res.record_every)
+    print(f"{args.scene} alpha {math.degrees(alpha):g} deg shift {shift:g} seed {args.seed}: {res.status} at "
+          f"{res.top_displacement[-1]:.4g} d after {res.steps} steps ({time.perf_counter() - t0:.0f} s); Fmax "
+          f"{s.fmax:.4g}, delta_crit {s.delta_crit:.4g}; percolation {s.percolation:.4g} d "
+          f"({s.percolation / s.delta_crit:.2f} delta_crit); broken {int(np.sum(res.bond_break_step >= 0))}")
+    print(f"pattern at the study's cap ({args.study_cap:g} d): "
+          f"{classify_pattern(tess, study_end, pattern_alpha)}; at the end: {s.pattern}")
+
+
+if __name__ == "__main__":
+    main()
