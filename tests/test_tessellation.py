@@ -171,7 +171,12 @@ def domains(draw):
     if kind == "prism":
         return jc.Prism(draw(st.floats(0.1, 3)), draw(st.floats(0.05, 2)), draw(st.integers(3, 300)))
     seed = draw(st.integers(0, 2**31))
-    nrm = np.random.default_rng(seed).normal(size=(draw(st.integers(12, 40)), 3))
+    rng = np.random.default_rng(seed)
+    # A turned regular tetrahedron's four normals span space positively, so the polytope is
+    # bounded whatever the random normals (12 of them can all lie in a half-space).
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    tetra = np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]]) @ q.T
+    nrm = np.vstack([tetra, rng.normal(size=(draw(st.integers(8, 36)), 3))])
     return jc.Polytope(nrm, np.ones(len(nrm)))
 
 
