@@ -6,8 +6,9 @@ point is a material point of both cells, coincident in the reference configurati
 gap is the normal separation of the two copies, ``g = n . (x_q(V) - x_p(V))``, along the
 bond frame's normal, and its impulse acts at the midpoint of the two copies (where the
 relative velocity is the gap's rate, the frame's turn included). A wall point is a vertex
-of the grain's surface; its gap is its distance to the wall plane. Impulses are expressed in the point's frame (n, t, s) and act
-on q (and, opposite, on p) or on the cell touching the wall.
+of the grain's surface; its gap is its distance to the wall plane. Impulses are expressed in
+the point's frame (n, t, s) and act on q (and, opposite, on p) or on the cell touching the
+wall.
 """
 
 from __future__ import annotations

@@ -76,9 +76,7 @@ def matrix(q) -> tuple:
 def mean_rotation(qa, qb) -> tuple:
     """The rotation half-way between ``qa`` and ``qb`` (normalised quaternion average, sign
     aligned for the double cover); exact for ``qa == qb``."""
-    qa, qb = vec.parts(qa), vec.parts(qb)
-    sign = jnp.where(_dot4(qa, qb) < 0, -1.0, 1.0).astype(qa[0].dtype)
-    m = tuple(a + sign * b for a, b in zip(qa, qb))
+    m, _ = _aligned_sum(qa, qb)
     norm = jnp.sqrt(_dot4(m, m))
     return tuple(c / norm for c in m)
 
@@ -91,9 +89,7 @@ def mean_rotation_rate(qa, qb) -> tuple:
     From ``q_mid = s / |s|``, ``s = qa +- qb`` and ``dq/dt = (0, omega) q / 2``:
     ``omega_mid = 2 vec(ds/dt s*) / |s|^2``, so ``c_a = qa s* / |s|^2``, ``c_b = +-qb s* / |s|^2``.
     """
-    qa, qb = vec.parts(qa), vec.parts(qb)
-    sign = jnp.where(_dot4(qa, qb) < 0, -1.0, 1.0).astype(qa[0].dtype)
-    s = tuple(a + sign * b for a, b in zip(qa, qb))
+    s, sign = _aligned_sum(qa, qb)
     conj = tuple(c / _dot4(s, s) for c in (s[0], -s[1], -s[2], -s[3]))
     return quat_mul(qa, conj), tuple(sign * c for c in quat_mul(qb, conj))
 
@@ -103,6 +99,13 @@ def rate_adjoint(c, m) -> tuple:
     dot with ``omega_a`` is ``(A omega_a) . m``."""
     c = vec.parts(c)
     return vec.add(vec.scale(c[0], m), vec.cross(c[1:], m))
+
+
+def _aligned_sum(qa, qb):
+    """``(qa + sign qb, sign)``, the sign aligning the two for the double cover."""
+    qa, qb = vec.parts(qa), vec.parts(qb)
+    sign = jnp.where(_dot4(qa, qb) < 0, -1.0, 1.0).astype(qa[0].dtype)
+    return tuple(a + sign * b for a, b in zip(qa, qb)), sign
 
 
 def _dot4(a, b):
