@@ -75,6 +75,17 @@ VARIANTS = {
                                      {"dt_safety": DT_SAFETY / 2}),
     "implicit dashpots K=500 dt/4": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=500)},
                                      {"dt_safety": DT_SAFETY / 4}),
+    "implicit dashpots K=200 dt/2": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=200)},
+                                     {"dt_safety": DT_SAFETY / 2}),
+    "implicit dashpots K=200 dt/4": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=200)},
+                                     {"dt_safety": DT_SAFETY / 4}),
+    # theta = 1/2: the Stormer-Verlet drift-kick-drift (second order for the springs).
+    "implicit dashpots K=500 theta 0.5": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=500),
+                                           "theta": 0.5}, {}),
+    "implicit dashpots K=200 theta 0.5": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=200),
+                                           "theta": 0.5}, {}),
+    "implicit dashpots K=500 theta 0.5 dt/2": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=500),
+                                                "theta": 0.5}, {"dt_safety": DT_SAFETY / 2}),
     # Round-off alone: the wall speed perturbed in the 12th digit (case B's parameters).
     "implicit dashpots K=500 V x (1 + 1e-12)": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=500)},
                                                 {"params": jc.Params.for_case("B", velocity=jc.Params.velocity * (1 + 1e-12))}),

@@ -237,7 +237,7 @@ def _cmd_info(args) -> int:
 
 def _cmd_reproduce(args) -> int:
     from .study.report import write_report
-    from .study.study import PAPER_ALPHAS, Study, run_study
+    from .study.study import PAPER_ALPHAS, PARTIAL_STUDY, Study, run_study
 
     if args.study is not None:
         study = Study.load(args.study)
@@ -247,12 +247,45 @@ def _cmd_reproduce(args) -> int:
         return 0
     alphas = PAPER_ALPHAS if args.alphas is None else tuple(np.radians(args.alphas))
     cases = tuple(dict.fromkeys(args.cases))
+    sizes = tuple(args.sizes or ())
+    command = " ".join(["jaxcrush reproduce"] + sys.argv[2:]) if args.command_line is None else args.command_line
+    # Every finished run is kept in the partial study, so that an interrupted study (Ctrl-C, a
+    # session's end) resumes where it stopped; the partial file goes once the report is written.
+    partial = pathlib.Path(args.out) / PARTIAL_STUDY
+    planned = Study(cells=args.cells, replicates=args.replicates, alphas=alphas, sizes=sizes, runs=[], wall_time=0.0,
+                    cases=cases)
+    before = None
+    if partial.exists():
+        if not args.resume:
+            raise ValueError(f"{partial} holds an interrupted study; pass --resume to run only its missing runs, "
+                             "or remove it")
+        before = Study.load(partial)
+        if before.configuration() != planned.configuration():
+            raise ValueError(f"{partial} was written for another study ({before.configuration()}); --resume needs "
+                             f"the same arguments ({planned.configuration()})")
     print(f"the paper's study at N = {args.cells}, {args.replicates} replicate(s), cases {' '.join(cases)}, alphas "
-          f"{np.round(np.degrees(alphas), 1).tolist()} deg, sizes {args.sizes or []}")
-    study = run_study(args.cells, args.replicates, alphas=alphas, sizes=tuple(args.sizes or ()), cases=cases,
-                      batch_size=args.batch_size, processes=_layout(args))
-    study.command = " ".join(["jaxcrush reproduce"] + sys.argv[2:]) if args.command_line is None else args.command_line
+          f"{np.round(np.degrees(alphas), 1).tolist()} deg, sizes {list(sizes)}"
+          + (f"; {len(before.runs)} runs kept from {partial}" if before else ""))
+    kept = list(before.runs) if before else []
+    spent = before.wall_time if before else 0.0
+    commands = [before.command, command] if before else [command]
+    t0 = time.perf_counter()
+
+    def keep(summary):
+        kept.append(summary)
+        planned.replace_runs(kept, wall_time=spent + time.perf_counter() - t0, command="; ".join(commands)).save(partial)
+
+    partial.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        study = run_study(args.cells, args.replicates, alphas=alphas, sizes=sizes, cases=cases,
+                          batch_size=args.batch_size, processes=_layout(args), previous=kept.copy(), on_summary=keep)
+    except KeyboardInterrupt:
+        print(f"interrupted: the {len(kept)} finished runs are in {partial}; rerun the same command with --resume "
+              "for the rest", file=sys.stderr)
+        return 130
+    study = study.replace_runs(study.runs, wall_time=spent + study.wall_time, command="; ".join(commands))
     path = write_report(study, args.out)
+    partial.unlink(missing_ok=True)
     print(f"wrote {path} and the figures in {args.out} ({study.wall_time:.0f} s)")
     return 0
 
@@ -329,6 +362,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="members vmapped together (default: one per device; more on a GPU)")
     rep.add_argument("--study", default=None,
                      help="redraw the figures and report.md from a saved study.npz instead of running")
+    rep.add_argument("--resume", action="store_true",
+                     help="finish an interrupted study: run only the runs missing from the partial study it left "
+                          "in --out (the same arguments)")
     rep.add_argument("--command-line", default=None, help=argparse.SUPPRESS)
     rep.set_defaults(func=_cmd_reproduce)
     return parser

@@ -120,6 +120,21 @@ def test_results_come_back_in_order_and_as_they_finish():
     assert results[0].dt == results[1].dt and results[0].compile_time == results[1].compile_time > 0
 
 
+def test_skipped_members_keep_the_others_as_they_would_have_run():
+    # The members of members(3) have different sizes, hence different stability limits; the
+    # group's time step is the smallest. Skipping members (what an interrupted study resumes
+    # with) leaves the others' time step, program and results as in the whole ensemble.
+    ms = members(3)
+    whole = jc.simulate_ensemble(ms, batch_size=2, **CONTROL)
+    seen = []
+    part = jc.simulate_ensemble(ms, batch_size=2, skip=[0, 2], on_result=lambda i, r: seen.append(i), **CONTROL)
+    assert seen == [1] and part[0] is None and part[2] is None
+    assert part[1].dt == whole[1].dt
+    assert part[1].fmax == whole[1].fmax and np.array_equal(part[1].wall_normal_force, whole[1].wall_normal_force)
+    with pytest.raises(ValueError, match=r"skip must hold member indices in \[0, 3\), got \[3\]"):
+        jc.simulate_ensemble(ms, skip=[3], **CONTROL)
+
+
 @pytest.mark.slow
 def test_members_of_very_different_sizes_get_separate_programs():
     # Within 1.5x of a class's smallest grain members share a program (padded); a grain 2x

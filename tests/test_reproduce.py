@@ -13,7 +13,7 @@ from jaxcrush.study.claims import CLAIMS, evaluate_claims
 from jaxcrush.cli import main
 from jaxcrush.study.pictures import scene_groups
 from jaxcrush.study.report import FIGURES, write_report
-from jaxcrush.study.study import Study, run_study
+from jaxcrush.study.study import PARTIAL_STUDY, Study, run_key, run_study
 
 
 @pytest.fixture(scope="module")
@@ -148,3 +148,66 @@ def test_a_study_saved_without_break_records_reports_without_pictures(tmp_path):
     write_report(old, tmp_path)
     assert "No scene pictures" in (tmp_path / "report.md").read_text()
     assert not any((tmp_path / "scenes").iterdir())
+
+
+@pytest.mark.slow
+def test_a_study_given_its_finished_runs_runs_only_the_rest_and_ends_the_same(study):
+    # What `reproduce --resume` does after an interruption: the kept runs are not run again,
+    # the others (here the shifted 4-contact runs, whose zeta0 comes from a kept run, and one
+    # size run) are, and the study is the one an uninterrupted call gives.
+    missing = [r for r in study.runs if (r.kind == "four" and r.shift > 0) or (r.kind == "size" and r.n_cells == 25)]
+    kept = [r for r in study.runs if all(r is not m for m in missing)]
+    ran = []
+    again = run_study(40, 1, alphas=(0.0, math.pi / 3), sizes=(20, 25, 30), log=lambda *_: None,
+                      max_displacement=4e-3, previous=kept, on_summary=ran.append)
+    assert sorted(map(run_key, ran)) == sorted(map(run_key, missing))
+    assert [run_key(r) for r in again.runs] == [run_key(r) for r in study.runs]
+    for a, b in zip(study.runs, again.runs):
+        assert a.fmax == b.fmax and np.array_equal(a.wall_normal_force, b.wall_normal_force), run_key(a)
+
+
+@pytest.mark.slow
+def test_an_interrupted_reproduce_resumes_from_its_partial_study(tmp_path, monkeypatch, capsys):
+    import jaxcrush.study.study as study_module
+
+    out = tmp_path / "rep"
+    args = ["reproduce", "--cells", "20", "--replicates", "1", "--alphas", "0", "--cases", "A", "--processes", "1",
+            "--out", str(out)]
+    summarise, calls = study_module.summarise, []
+
+    def interrupted(*a, **k):  # Ctrl-C while the third of the four runs finishes
+        calls.append(1)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return summarise(*a, **k)
+
+    monkeypatch.setattr(study_module, "summarise", interrupted)
+    assert main(args) == 130
+    assert "rerun the same command with --resume" in capsys.readouterr().err
+    partial = Study.load(out / PARTIAL_STUDY)
+    assert len(partial.runs) == 2 and not (out / "report.md").exists()
+    monkeypatch.setattr(study_module, "summarise", summarise)
+    assert main(args) == 2  # without --resume the partial study is not overwritten
+    assert "pass --resume" in capsys.readouterr().err
+    assert len(Study.load(out / PARTIAL_STUDY).runs) == 2
+    assert main(args + ["--resume"]) == 0
+    assert not (out / PARTIAL_STUDY).exists() and (out / "report.md").exists()
+    final = Study.load(out / "study.npz")
+    assert len(final.runs) == 4 and len(calls) == 3  # the resumed part ran with the real summarise
+    for a in partial.runs:
+        b = next(r for r in final.runs if run_key(r) == run_key(a))
+        assert a.fmax == b.fmax and np.array_equal(a.wall_normal_force, b.wall_normal_force)
+
+
+def test_resume_refuses_a_partial_study_of_other_arguments_before_running(tmp_path, capsys):
+    # Fast: the refusal comes before any tessellation or run.
+    out = tmp_path / "rep"
+    out.mkdir()
+    Study(cells=20, replicates=2, alphas=(0.0,), sizes=(), runs=[], wall_time=1.0, cases=("A",)).save(out / PARTIAL_STUDY)
+    args = ["reproduce", "--cells", "20", "--replicates", "1", "--alphas", "0", "--cases", "A", "--out", str(out)]
+    assert main(args + ["--resume"]) == 2
+    err = capsys.readouterr().err
+    assert "was written for another study" in err and "'replicates': 2" in err and "'replicates': 1" in err
+    assert main(args) == 2
+    assert "holds an interrupted study; pass --resume" in capsys.readouterr().err
+    assert sorted(p.name for p in out.iterdir()) == [PARTIAL_STUDY]

@@ -21,7 +21,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import time as _time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -75,7 +75,7 @@ def simulate_ensemble(members: Sequence[Member], *, batch_size: int | None = Non
                       record_interval: float = RunControl.record_interval,
                       records_per_chunk: int = RunControl.records_per_chunk, max_steps: int | None = None,
                       on_result: Callable[[int, Result], None] | None = None,
-                      progress: bool = True, processes: int = 1) -> list[Result]:
+                      progress: bool = True, processes: int = 1, skip: Collection[int] = ()) -> list[Result | None]:
     """Run every member (the run control of ``simulate``) and return their results in order.
 
     Args:
@@ -95,14 +95,22 @@ def simulate_ensemble(members: Sequence[Member], *, batch_size: int | None = Non
             benchmarks/RESULTS.md) and each on one device, instead of in this process on
             ``devices``; results are the same. Call it from a script only under
             ``if __name__ == "__main__":`` (the workers are spawned).
+        skip: indices of members not to run (their results are None): they still count in
+            their groups, so that the others run with the time step, capacities and batches
+            they would have had with them (to finish an interrupted ensemble as it would have
+            run; a skipped member shifted in units of zeta0 still has its zeta0 measured).
         The other arguments are those of ``simulate``.
     """
     control = RunControl(max_displacement, stop_after_peak, record_interval, records_per_chunk, max_steps)
     check_dt_safety(dt_safety)
     check_dt(dt)
     _check_processes(processes, devices)
+    skip = frozenset(skip)
+    bad = [i for i in skip if not (isinstance(i, (int, np.integer)) and 0 <= i < len(members))]
+    if bad:
+        raise ValueError(f"skip must hold member indices in [0, {len(members)}), got {sorted(bad)}")
     options = dict(batch_size=batch_size, devices=devices, dt=dt, dt_safety=dt_safety, control=control,
-                   on_result=on_result, progress=progress, built={})
+                   on_result=on_result, progress=progress, built={}, skip=skip)
     if processes == 1:
         return _simulate_ensemble(members, None, **options)
     # Started first: the workers import JAX while this process prepares the members.
@@ -111,7 +119,7 @@ def simulate_ensemble(members: Sequence[Member], *, batch_size: int | None = Non
 
 
 def _simulate_ensemble(members, pool: WorkerPool | None, *, batch_size, devices, dt, dt_safety, control,
-                       on_result, progress, built):
+                       on_result, progress, built, skip=frozenset()):
     """``simulate_ensemble``, its batches run here on ``devices`` or, with a ``pool``, by its
     workers, each on its own device. ``built`` holds the host models made so far (``_host``),
     shared with the zeta0 runs."""
@@ -155,13 +163,13 @@ def _simulate_ensemble(members, pool: WorkerPool | None, *, batch_size, devices,
         length = min(batch_size, -(-len(index) // len(devices)) * len(devices))
         velocity = max(float(np.max(members[i].params.velocity)) for i in index)
         record_every = steps_per_record(control.record_interval, velocity, group_dt)
-        batches += [_Batch(scene, tuple(index[start:start + length]),
-                           [members[i] for i in index[start:start + length]],
-                           [prepared[i] for i in index[start:start + length]], length, group_caps, group_dt,
-                           record_every, control)
-                    for start in range(0, len(index), length)]
+        for start in range(0, len(index), length):
+            run = [i for i in index[start:start + length] if i not in skip]
+            if run:
+                batches.append(_Batch(scene, tuple(run), [members[i] for i in run], [prepared[i] for i in run], length,
+                                      group_caps, group_dt, record_every, control))
     results: list[Result | None] = [None] * len(members)
-    bar = _progress(progress, len(members))
+    bar = _progress(progress, len(members) - len(skip))
     if pool is not None:
         finished = ((batches[n], item) for n, item in pool.imap(_run_batch, batches))
     else:

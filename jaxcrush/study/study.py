@@ -28,9 +28,10 @@ from ..grain.tessellation import tessellate_cylinder
 from ..run.ensemble import Member, simulate_ensemble
 from .analysis import broken_before, classify_pattern, damage_zone_width, percolation
 
-__all__ = ["PAPER_ALPHAS", "RunSummary", "Study", "run_study"]
+__all__ = ["PAPER_ALPHAS", "PARTIAL_STUDY", "RunSummary", "Study", "run_key", "run_study"]
 
 PAPER_ALPHAS = tuple(k * math.pi / 18 for k in range(7))  # 0 to pi/3 in steps of pi/18
+PARTIAL_STUDY = "study.partial.npz"  # an interrupted study's finished runs, in its output directory
 
 
 @dataclasses.dataclass
@@ -82,6 +83,17 @@ class Study:
     runs: list
     wall_time: float
     command: str = ""  # the command line that ran it, if any (shown in the report)
+    cases: tuple = ("A", "B")  # the alpha sweep's material cases
+
+    def configuration(self) -> dict:
+        """What decides which runs the study has (``run_study``'s arguments): two studies
+        with the same configuration run the same scenes on the same grains."""
+        return dict(cells=self.cells, replicates=self.replicates, alphas=[float(a) for a in self.alphas],
+                    sizes=[int(n) for n in self.sizes], cases=list(self.cases))
+
+    def replace_runs(self, runs, **changes) -> "Study":
+        """A copy with ``runs`` (and any other field in ``changes``)."""
+        return dataclasses.replace(self, runs=list(runs), **changes)
 
     def select(self, **match) -> list:
         return [r for r in self.runs if all(getattr(r, k) == v for k, v in match.items())]
@@ -93,7 +105,8 @@ class Study:
 
     def save(self, path) -> None:
         """Write the study to ``path`` (.npz, no pickles), atomically; ``Study.load`` reads it."""
-        meta = {k: getattr(self, k) for k in ("cells", "replicates", "alphas", "sizes", "wall_time", "command")}
+        meta = {k: getattr(self, k) for k in ("cells", "replicates", "alphas", "sizes", "wall_time", "command",
+                                               "cases")}
         arrays = {"meta": np.array(json.dumps(meta))}
         for i, run in enumerate(self.runs):
             for field in dataclasses.fields(RunSummary):
@@ -119,8 +132,11 @@ class Study:
                                       or f.default is dataclasses.MISSING}) for i in range(count)]
         except (OSError, EOFError, KeyError, ValueError, TypeError, zipfile.BadZipFile) as err:
             raise ValueError(f"{path} is not a study written by Study.save ({err})") from None
+        # Studies saved before the cases were kept: the cases of their alpha sweep.
+        cases = meta.get("cases") or sorted({r.case for r in runs if r.kind == "alpha"})
         return cls(cells=meta["cells"], replicates=meta["replicates"], alphas=tuple(meta["alphas"]),
-                   sizes=tuple(meta["sizes"]), runs=runs, wall_time=meta["wall_time"], command=meta["command"])
+                   sizes=tuple(meta["sizes"]), runs=runs, wall_time=meta["wall_time"], command=meta["command"],
+                   cases=tuple(cases))
 
 
 def _restore(name, array):
@@ -173,15 +189,27 @@ def summarise(tess, res, kind, case, alpha, replicate, shift=0.0) -> RunSummary:
     )
 
 
+def run_key(run: RunSummary) -> tuple:
+    """What identifies a run within a study: ``(kind, case, alpha, n_cells, replicate, shift)``."""
+    return (run.kind, run.case, float(run.alpha), int(run.n_cells), int(run.replicate), float(run.shift))
+
+
 def _scene_alpha(kind, alpha):
     return None if (kind != "four" and alpha == 0) else alpha
 
 
 def run_study(cells: int, replicates: int, alphas: Sequence[float] = PAPER_ALPHAS, sizes: Sequence[int] = (),
               four_alpha: float = math.pi / 4, cases: Sequence[str] = ("A", "B"), log: Callable[[str], None] = print,
-              batch_size: int | None = None, **run_control) -> Study:
+              batch_size: int | None = None, previous: Sequence[RunSummary] = (),
+              on_summary: Callable[[RunSummary], None] | None = None, **run_control) -> Study:
     """Run the study; ``cases``: the alpha sweep's material cases; ``sizes`` adds the size
     sweep (alpha = 0, case A) at those N.
+
+    ``previous``: runs of an interrupted study with the same configuration
+    (``Study.configuration``), kept as they are and not run again (matched by ``run_key``;
+    ``simulate_ensemble``'s ``skip``, so the others run as they would have with them);
+    ``on_summary`` is called with each run as it finishes (to keep a partial study), in the
+    order they finish. The study's ``wall_time`` counts this call only.
 
     Every run is a member of ``simulate_ensemble`` (``batch_size`` members vmapped together,
     default one per device, sharded over the devices), in two passes: first the alpha sweep,
@@ -209,9 +237,13 @@ def run_study(cells: int, replicates: int, alphas: Sequence[float] = PAPER_ALPHA
     control = dict(progress=False, stop_after_peak=0.05, batch_size=batch_size, **run_control)
     t0 = time.perf_counter()
 
+    kept = {run_key(r): r for r in previous}
+
     def run(members):
         """``members``: ``(tessellation, scene, (kind, case, alpha, replicate, shift))``."""
-        out = [None] * len(members)
+        out = [kept.get((kind, case, float(alpha), tess.n_cells, rep, float(shift)))
+               for tess, _, (kind, case, alpha, rep, shift) in members]
+        skip = [i for i, summary in enumerate(out) if summary is not None]
 
         def done(i, res):
             tess, _, (kind, case, alpha, rep, shift) = members[i]
@@ -219,9 +251,16 @@ def run_study(cells: int, replicates: int, alphas: Sequence[float] = PAPER_ALPHA
             log(f"  {kind:5s} case {case} alpha {math.degrees(alpha):5.1f} deg N={tess.n_cells} rep {rep}"
                 f"{f' shift {shift:g} zeta0' if kind == 'four' else ''}: Fmax {summary.fmax:.4g}, delta_crit "
                 f"{summary.delta_crit:.3g}, {summary.pattern}, {res.wall_time:.0f} s")
+            if on_summary is not None:
+                on_summary(summary)
 
-        simulate_ensemble([Member(t, s, label=dict(zip(("kind", "case", "alpha", "replicate", "shift"), tag)))
-                           for t, s, tag in members], on_result=done, **control)
+        if skip:
+            log(f"  {len(skip)} of {len(members)} runs kept from before, {len(members) - len(skip)} to run")
+        if len(skip) < len(members):
+            # The kept runs stay in the ensemble (not run): the others get the time step and
+            # batches they would have had in an uninterrupted study.
+            simulate_ensemble([Member(t, s, label=dict(zip(("kind", "case", "alpha", "replicate", "shift"), tag)))
+                               for t, s, tag in members], on_result=done, skip=skip, **control)
         return out
 
     grains = [tessellate_cylinder(cells, seed=rep) for rep in range(replicates)]
@@ -240,4 +279,4 @@ def run_study(cells: int, replicates: int, alphas: Sequence[float] = PAPER_ALPHA
     runs += run([(grains[rep], Scene.four_contacts(four_alpha, "A", gap=shift, gap_unit="zeta0").with_zeta0(zeta0[rep]),
                   ("four", "A", four_alpha, rep, shift)) for rep in range(replicates) for shift in (1.0, 0.1)])
     return Study(cells=cells, replicates=replicates, alphas=alphas, sizes=tuple(sizes), runs=runs,
-                 wall_time=time.perf_counter() - t0)
+                 wall_time=time.perf_counter() - t0, cases=cases)
