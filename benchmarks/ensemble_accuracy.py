@@ -77,6 +77,39 @@ def paired(run, ref) -> dict:
                 broken=len(a ^ b) / max(len(a | b), 1))
 
 
+PERTURBED = " V x (1 + 1e-12)"  # the suffix of the round-off twins in VARIANTS
+
+
+def iterations(row) -> int:
+    """The contact-solver iterations per step of a logged member's variant."""
+    overrides, _ = VARIANTS[row["variant"]]
+    return make_scene(SCENES[row["scene"]], row["case"], **overrides).solver.max_iter
+
+
+def per_displacement(row, what) -> float:
+    """``what`` ("steps", "wall_s" or "work": steps x iterations) per 1e-3 d of loading."""
+    amount = row["steps"] * iterations(row) if what == "work" else row[what]
+    return amount / (row["top_displacement"][-1] / 1e-3)
+
+
+def roundoff(rows) -> list[str]:
+    """The round-off scatter: each "X V x (1 + 1e-12)" variant against X on the same seeds
+    (standard deviation and largest of the relative differences)."""
+    out = []
+    for twin in dict.fromkeys(r["variant"] for r in rows if r["variant"].endswith(PERTURBED)):
+        base = {r["seed"]: r for r in rows if r["variant"] == twin[:-len(PERTURBED)]}
+        pairs = [(r, base[r["seed"]]) for r in rows if r["variant"] == twin and r["seed"] in base]
+        if len(pairs) < 2:
+            continue
+        text = []
+        for key, name in (("fmax", "Fmax"), ("delta_crit", "delta_crit")):
+            d = 100 * np.array([a[key] / b[key] - 1 for a, b in pairs])
+            text.append(f"{name} sd {np.sqrt(np.mean(d ** 2)):.2f} % (largest {d[np.argmax(abs(d))]:+.2f} %)")
+        out.append(f"Round-off scatter ({twin!r} against {twin[:-len(PERTURBED)]!r}, {len(pairs)} seeds): "
+                   + ", ".join(text))
+    return out
+
+
 def mean_se(values) -> str:
     v = 100 * np.asarray(values)
     se = v.std(ddof=1) / np.sqrt(len(v)) if len(v) > 1 else float("nan")
@@ -97,20 +130,25 @@ def tables(rows, reference) -> str:
                   f"delta_crit {dc.mean():.3e} ({100 * dc.std(ddof=1) / dc.mean():.1f} %)"
                   if len(refs) > 1 else f"N = {scene[0]}, {scene[1]}, case {scene[2]}; reference {reference!r} on seed {sorted(refs)}",
                   "", "| variant | seeds | Fmax difference | largest | delta_crit difference | largest | curve L2 | "
-                  "broken by the peak differ | steps | s per run | speed-up |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+                  "broken by the peak differ | dt | steps per 1e-3 d | iteration-steps per 1e-3 d | s per 1e-3 d | "
+                  "speed-up |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for name in dict.fromkeys(r["variant"] for r in mine):
             runs = [r for r in mine if r["variant"] == name and r["seed"] in refs]
             if not runs:
                 continue
             d = [paired(r, refs[r["seed"]]) for r in runs]
-            ref_s = np.mean([refs[r["seed"]]["wall_s"] for r in runs])
-            s = np.mean([r["wall_s"] for r in runs])
+            # Runs stop at different displacements (the force drop or the cap): costs per unit
+            # of loading; the speed-up from the iteration-steps (wall times on a shared machine
+            # are noisier).
+            steps, work, secs = (np.mean([per_displacement(r, k) for r in runs]) for k in ("steps", "work", "wall_s"))
+            ref_work = np.mean([per_displacement(refs[r["seed"]], "work") for r in runs])
             big = lambda k: 100 * max((x[k] for x in d), key=abs)  # noqa: E731
             lines.append(f"| {name} | {len(runs)} | {mean_se([x['fmax'] for x in d])} | {big('fmax'):+.2f} % | "
                          f"{mean_se([x['delta'] for x in d])} | {big('delta'):+.2f} % | "
                          f"{100 * np.mean([x['curve'] for x in d]):.2f} % | {100 * np.mean([x['broken'] for x in d]):.0f} % | "
-                         f"{np.mean([r['steps'] for r in runs]):.0f} | {s:.0f} | {ref_s / s:.1f} |")
-        lines.append("")
+                         f"{np.mean([r['dt'] for r in runs]):.4f} | {steps:.0f} | {work:.3g} | {secs:.0f} | "
+                         f"{ref_work / work:.1f} |")
+        lines += [""] + roundoff(mine) + [""]
     machines = sorted({r["machine"] for r in rows})
     return "\n".join(lines + ["Machines: " + "; ".join(machines)])
 
