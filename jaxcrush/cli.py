@@ -273,9 +273,9 @@ def _cmd_reproduce(args) -> int:
 
     def keep(summary):
         kept.append(summary)
+        partial.parent.mkdir(parents=True, exist_ok=True)
         planned.replace_runs(kept, wall_time=spent + time.perf_counter() - t0, command="; ".join(commands)).save(partial)
 
-    partial.parent.mkdir(parents=True, exist_ok=True)
     try:
         study = run_study(args.cells, args.replicates, alphas=alphas, sizes=sizes, cases=cases,
                           batch_size=args.batch_size, processes=_layout(args), previous=kept.copy(), on_summary=keep)

@@ -191,7 +191,11 @@ def summarise(tess, res, kind, case, alpha, replicate, shift=0.0) -> RunSummary:
 
 def run_key(run: RunSummary) -> tuple:
     """What identifies a run within a study: ``(kind, case, alpha, n_cells, replicate, shift)``."""
-    return (run.kind, run.case, float(run.alpha), int(run.n_cells), int(run.replicate), float(run.shift))
+    return _key(run.kind, run.case, run.alpha, run.n_cells, run.replicate, run.shift)
+
+
+def _key(kind, case, alpha, n_cells, replicate, shift) -> tuple:
+    return (kind, case, float(alpha), int(n_cells), int(replicate), float(shift))
 
 
 def _scene_alpha(kind, alpha):
@@ -241,7 +245,7 @@ def run_study(cells: int, replicates: int, alphas: Sequence[float] = PAPER_ALPHA
 
     def run(members):
         """``members``: ``(tessellation, scene, (kind, case, alpha, replicate, shift))``."""
-        out = [kept.get((kind, case, float(alpha), tess.n_cells, rep, float(shift)))
+        out = [kept.get(_key(kind, case, alpha, tess.n_cells, rep, shift))
                for tess, _, (kind, case, alpha, rep, shift) in members]
         skip = [i for i, summary in enumerate(out) if summary is not None]
 
