@@ -245,6 +245,7 @@ def _cmd_reproduce(args) -> int:
         path = write_report(study, args.out)
         print(f"wrote {path} and the figures in {args.out}")
         return 0
+    RunControl(max_displacement=args.max_displacement)  # refuses a bad value before the partial study is read
     alphas = PAPER_ALPHAS if args.alphas is None else tuple(np.radians(args.alphas))
     cases = tuple(dict.fromkeys(args.cases))
     sizes = tuple(args.sizes or ())
@@ -253,7 +254,7 @@ def _cmd_reproduce(args) -> int:
     # session's end) resumes where it stopped; the partial file goes once the report is written.
     partial = pathlib.Path(args.out) / PARTIAL_STUDY
     planned = Study(cells=args.cells, replicates=args.replicates, alphas=alphas, sizes=sizes, runs=[], wall_time=0.0,
-                    cases=cases)
+                    cases=cases, max_displacement=args.max_displacement)
     before = None
     if partial.exists():
         if not args.resume:
@@ -278,7 +279,8 @@ def _cmd_reproduce(args) -> int:
 
     try:
         study = run_study(args.cells, args.replicates, alphas=alphas, sizes=sizes, cases=cases,
-                          batch_size=args.batch_size, processes=_layout(args), previous=kept.copy(), on_summary=keep)
+                          batch_size=args.batch_size, max_displacement=args.max_displacement, processes=_layout(args),
+                          previous=kept.copy(), on_summary=keep)
     except KeyboardInterrupt:
         print(f"interrupted: the {len(kept)} finished runs are in {partial}; rerun the same command with --resume "
               "for the rest", file=sys.stderr)
@@ -356,6 +358,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="the material cases of the alpha sweep (the size sweep and the four-contact runs are "
                           "case A's; claims that compare the cases need both)")
     rep.add_argument("--sizes", type=int, nargs="+", default=None, help="N of the size sweep (alpha = 0, case A)")
+    rep.add_argument("--max-displacement", type=float, default=RunControl.max_displacement,
+                     help="every run's cap on the top displacement, in d (a run also stops at 5 %% of its peak force)")
     rep.add_argument("--out", default="reproduction", help="output directory")
     _add_layout_arguments(rep)
     rep.add_argument("--batch-size", type=int, default=None,

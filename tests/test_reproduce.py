@@ -2,6 +2,7 @@
 not the physics (that needs N in the thousands: docs/reproduction/)."""
 
 import dataclasses
+import json
 import math
 import pathlib
 import re
@@ -9,6 +10,7 @@ import re
 import numpy as np
 import pytest
 
+from jaxcrush import RunControl
 from jaxcrush.study.claims import CLAIMS, evaluate_claims
 from jaxcrush.cli import main
 from jaxcrush.study.pictures import scene_groups
@@ -97,6 +99,7 @@ def test_size_sweep_takes_the_study_N_from_the_alpha_sweep(study):
     (dict(cells=40, replicates=1, cases=()), r"cases must be a non-empty list of distinct cases"),
     (dict(cells=40, replicates=1, cases=("A", "C")), r"cases must be .* got \['A', 'C'\]"),
     (dict(cells=40, replicates=1, batch_size=0), "batch_size must be None or an integer >= 1, got 0"),
+    (dict(cells=40, replicates=1, max_displacement=-1e-3), "max_displacement must be .*got -0.001"),
 ])
 def test_bad_study_arguments_are_refused(kwargs, match):
     with pytest.raises(ValueError, match=match):
@@ -211,3 +214,25 @@ def test_resume_refuses_a_partial_study_of_other_arguments_before_running(tmp_pa
     assert main(args) == 2
     assert "holds an interrupted study; pass --resume" in capsys.readouterr().err
     assert sorted(p.name for p in out.iterdir()) == [PARTIAL_STUDY]
+
+
+def test_resume_refuses_a_partial_study_run_to_another_cap(tmp_path, capsys):
+    # Fast: the cap decides the runs that reach it, so a partial study run to another cap is
+    # not resumed; a study saved before the cap was kept loads with the default it ran with.
+    out = tmp_path / "rep"
+    out.mkdir()
+    Study(cells=20, replicates=1, alphas=(0.0,), sizes=(), runs=[], wall_time=1.0, cases=("A",),
+          max_displacement=1.2e-2).save(out / PARTIAL_STUDY)
+    assert Study.load(out / PARTIAL_STUDY).max_displacement == 1.2e-2
+    args = ["reproduce", "--cells", "20", "--replicates", "1", "--alphas", "0", "--cases", "A", "--out", str(out),
+            "--resume"]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "'max_displacement': 0.012" in err and f"'max_displacement': {RunControl.max_displacement}" in err
+    assert main(args + ["--max-displacement", "-1"]) == 2
+    assert "max_displacement must be" in capsys.readouterr().err
+    with np.load(out / PARTIAL_STUDY) as data:
+        meta = json.loads(str(data["meta"]))
+    del meta["max_displacement"]
+    np.savez(tmp_path / "old.npz", meta=np.array(json.dumps(meta)))
+    assert Study.load(tmp_path / "old.npz").max_displacement == RunControl.max_displacement

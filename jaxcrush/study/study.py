@@ -22,7 +22,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from .._result import FIRST_PEAK_DROP
+from .._result import FIRST_PEAK_DROP, RunControl
 from .._scene import Scene
 from ..grain.tessellation import tessellate_cylinder
 from ..run.ensemble import Member, simulate_ensemble
@@ -84,12 +84,14 @@ class Study:
     wall_time: float
     command: str = ""  # the command line that ran it, if any (shown in the report)
     cases: tuple = ("A", "B")  # the alpha sweep's material cases
+    max_displacement: float = RunControl.max_displacement  # every run's cap on the top displacement (d)
 
     def configuration(self) -> dict:
         """What decides which runs the study has (``run_study``'s arguments): two studies
         with the same configuration run the same scenes on the same grains."""
         return dict(cells=self.cells, replicates=self.replicates, alphas=[float(a) for a in self.alphas],
-                    sizes=[int(n) for n in self.sizes], cases=list(self.cases))
+                    sizes=[int(n) for n in self.sizes], cases=list(self.cases),
+                    max_displacement=float(self.max_displacement))
 
     def replace_runs(self, runs, **changes) -> "Study":
         """A copy with ``runs`` (and any other field in ``changes``)."""
@@ -106,7 +108,7 @@ class Study:
     def save(self, path) -> None:
         """Write the study to ``path`` (.npz, no pickles), atomically; ``Study.load`` reads it."""
         meta = {k: getattr(self, k) for k in ("cells", "replicates", "alphas", "sizes", "wall_time", "command",
-                                               "cases")}
+                                               "cases", "max_displacement")}
         arrays = {"meta": np.array(json.dumps(meta))}
         for i, run in enumerate(self.runs):
             for field in dataclasses.fields(RunSummary):
@@ -134,9 +136,10 @@ class Study:
             raise ValueError(f"{path} is not a study written by Study.save ({err})") from None
         # Studies saved before the cases were kept: the cases of their alpha sweep.
         cases = meta.get("cases") or sorted({r.case for r in runs if r.kind == "alpha"})
+        # Studies saved before the cap was kept ran with the default, which has not changed.
         return cls(cells=meta["cells"], replicates=meta["replicates"], alphas=tuple(meta["alphas"]),
                    sizes=tuple(meta["sizes"]), runs=runs, wall_time=meta["wall_time"], command=meta["command"],
-                   cases=tuple(cases))
+                   cases=tuple(cases), max_displacement=meta.get("max_displacement", RunControl.max_displacement))
 
 
 def _restore(name, array):
@@ -204,10 +207,12 @@ def _scene_alpha(kind, alpha):
 
 def run_study(cells: int, replicates: int, alphas: Sequence[float] = PAPER_ALPHAS, sizes: Sequence[int] = (),
               four_alpha: float = math.pi / 4, cases: Sequence[str] = ("A", "B"), log: Callable[[str], None] = print,
-              batch_size: int | None = None, previous: Sequence[RunSummary] = (),
+              batch_size: int | None = None, max_displacement: float = RunControl.max_displacement,
+              previous: Sequence[RunSummary] = (),
               on_summary: Callable[[RunSummary], None] | None = None, **run_control) -> Study:
     """Run the study; ``cases``: the alpha sweep's material cases; ``sizes`` adds the size
-    sweep (alpha = 0, case A) at those N.
+    sweep (alpha = 0, case A) at those N; ``max_displacement``: every run's cap on the top
+    displacement (d; a run also stops once the force has fallen to 5 % of its peak).
 
     ``previous``: runs of an interrupted study with the same configuration
     (``Study.configuration``), kept as they are and not run again (matched by ``run_key``;
@@ -219,7 +224,7 @@ def run_study(cells: int, replicates: int, alphas: Sequence[float] = PAPER_ALPHA
     default one per device, sharded over the devices), in two passes: first the alpha sweep,
     the unshifted 4-contact runs and the size sweep, then the shifted 4-contact runs, whose
     zeta0 is the first peak of their grain's unshifted run. ``run_control``: the run control
-    of ``simulate_ensemble`` (``max_displacement``, ``dt_safety``, ``processes``, ...).
+    of ``simulate_ensemble`` (``dt_safety``, ``processes``, ...).
     """
     if not (isinstance(cells, int) and cells >= 20):
         raise ValueError(f"cells must be an integer >= 20, got {cells!r}")
@@ -237,8 +242,10 @@ def run_study(cells: int, replicates: int, alphas: Sequence[float] = PAPER_ALPHA
             raise ValueError(f"sizes must be integers >= 20, got {list(sizes)}")
     if not (batch_size is None or (isinstance(batch_size, int) and batch_size >= 1)):
         raise ValueError(f"batch_size must be None or an integer >= 1, got {batch_size!r}")
+    RunControl(max_displacement=max_displacement)  # refuses a bad cap before any work
     # Run on until the force has all but vanished: the crack percolates after the peak.
-    control = dict(progress=False, stop_after_peak=0.05, batch_size=batch_size, **run_control)
+    control = dict(progress=False, stop_after_peak=0.05, batch_size=batch_size, max_displacement=max_displacement,
+                   **run_control)
     t0 = time.perf_counter()
 
     kept = {run_key(r): r for r in previous}
@@ -283,4 +290,4 @@ def run_study(cells: int, replicates: int, alphas: Sequence[float] = PAPER_ALPHA
     runs += run([(grains[rep], Scene.four_contacts(four_alpha, "A", gap=shift, gap_unit="zeta0").with_zeta0(zeta0[rep]),
                   ("four", "A", four_alpha, rep, shift)) for rep in range(replicates) for shift in (1.0, 0.1)])
     return Study(cells=cells, replicates=replicates, alphas=alphas, sizes=tuple(sizes), runs=runs,
-                 wall_time=time.perf_counter() - t0, cases=cases)
+                 wall_time=time.perf_counter() - t0, cases=cases, max_displacement=max_displacement)
