@@ -136,3 +136,25 @@ def test_a_shift_in_zeta0_runs_the_unshifted_scene_first():
     assert [r.zeta0 for r in results] == [base.delta_crit] * 2
     assert results[1].scene.walls[2].gap == base.delta_crit
     assert results[0].fmax == pytest.approx(shifted.fmax, rel=1e-9)
+
+
+@pytest.mark.parametrize("case, tol", [("A", 1e-9), pytest.param("B", 1e-3, marks=pytest.mark.slow)])
+def test_a_mirrored_grain_mirrors_the_lateral_forces(case, tol):
+    # The model has no handedness: the grain mirrored in x = 0 gives the lateral forces swapped
+    # (so a grain that is its own mirror image gives equal ones): the unequal lateral forces of
+    # a Voronoi grain before its first break (claim 9) are its heterogeneity. In case B the
+    # unconverged frictional solve amplifies the round-off of the mirrored tessellation.
+    from jaxcrush.grain.tessellation import random_seeds, tessellate
+
+    domain = jc.Prism()
+    seeds = random_seeds(domain, 40, 3, None)
+    scene = jc.Scene.three_contacts(math.pi / 6, case)
+    forces = []
+    for s in (seeds, seeds * [-1, 1, 1]):
+        res = jc.simulate(tessellate(s, domain), scene, max_displacement=1e-4, stop_after_peak=None, progress=False)
+        assert res.broken_count.sum() == 0
+        f = res.wall_normal_force[:, [res.wall_names.index("right"), res.wall_names.index("left")]]
+        forces.append(f[f.shape[0] // 2:])
+    scale = forces[0].max()
+    assert np.abs(forces[0][:, 0] - forces[0][:, 1]).max() > 0.1 * scale  # the random grain is far from symmetric
+    np.testing.assert_allclose(forces[1], forces[0][:, ::-1], rtol=0, atol=tol * scale)
