@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-__all__ = ["CLAIMS", "evaluate_claims", "claim_runs"]
+__all__ = ["CLAIMS", "evaluate_claims", "claim_runs", "lateral_imbalance"]
 
 
 # alpha >= pi/6, with room for the round-off of degrees -> radians.
@@ -144,23 +144,32 @@ def _delta_flat(study):
     return f"relative range of delta_crit over alpha: A {var['A']:.2f}, B {var['B']:.2f}", _verdict(ok)
 
 
+def lateral_imbalance(wall_names, force, broken, top_displacement, first_break, delta_crit) -> tuple[float, float]:
+    """Claim 9's measure of one three-contact run: the largest relative difference of the two
+    lateral normal forces, |F_right - F_left| / mean, over the records before the first break
+    (past 0.3 of the first break's top displacement: the start-up transient does not count),
+    and over the records past 1.5 ``delta_crit``; NaN where a window holds no record.
+    ``force [T, n_walls]`` (columns ``wall_names``), ``broken [T]``, ``top_displacement [T]``."""
+    f = np.asarray(force)
+    right, left = f[:, wall_names.index("right")], f[:, wall_names.index("left")]
+    imbalance = np.abs(right - left) / np.maximum(0.5 * (right + left), 1e-300)
+    top = np.asarray(top_displacement)
+    pre = (np.asarray(broken) == 0) & (top > 0.3 * first_break)
+    post = top > 1.5 * delta_crit
+    return (float(np.max(imbalance[pre])) if pre.any() else float("nan"),
+            float(np.max(imbalance[post])) if post.any() else float("nan"))
+
+
 def _lateral_symmetry(study):
     # Before the first break the laterals carry equal forces (within 5 %); after the peak the
     # imbalance grows.
     runs = [r for r in study.runs if r.kind == "alpha" and r.alpha > 0]
     if not runs:
         return "no three-contact run", "not run"
-    before, after = [], []
-    for r in runs:
-        i, j = r.wall_names.index("right"), r.wall_names.index("left")
-        f = r.wall_normal_force
-        pre = (r.broken == 0) & (r.top_displacement > 0.3 * r.first_break)
-        post = r.top_displacement > 1.5 * r.delta_crit
-        imbalance = np.abs(f[:, i] - f[:, j]) / np.maximum(0.5 * (f[:, i] + f[:, j]), 1e-300)
-        if pre.any():
-            before.append(float(np.max(imbalance[pre])))
-        if post.any():
-            after.append(float(np.max(imbalance[post])))
+    pairs = [lateral_imbalance(r.wall_names, r.wall_normal_force, r.broken, r.top_displacement, r.first_break,
+                               r.delta_crit) for r in runs]
+    before = [b for b, _ in pairs if np.isfinite(b)]
+    after = [a for _, a in pairs if np.isfinite(a)]
     ok = bool(before) and max(before) < 0.05 and (not after or _mean(after) > _mean(before))
     return (f"largest lateral imbalance before the first break {max(before, default=float('nan')):.3f}, "
             f"after 1.5 delta_crit {_mean(after):.3f} (rule: < 0.05, then larger)"), _verdict(ok)

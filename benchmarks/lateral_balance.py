@@ -1,0 +1,95 @@
+"""Claim 9 against the grain's size: how unequal the two lateral contact forces of the
+three-contact test are before the first bond breaks, per N and replicate seed.
+
+    PYTHONPATH=. python benchmarks/lateral_balance.py --sizes 200 500 1000 2000 --seeds 0 1 2 3 \
+        --alphas 30 60 --json LOG
+    PYTHONPATH=. python benchmarks/lateral_balance.py --tables-from LOG
+
+The paper (N = 5000) reports that the two lateral contacts "experience the same force until
+the first crack appears"; the study's rule asks for less than 5 % (``claims.lateral_imbalance``,
+the measure used here). The model has no handedness (``tests/test_scenes.py``: a mirrored grain
+mirrors the forces), so an imbalance is the grain's heterogeneity, which should shrink as the
+cells under each contact get smaller. Each run is the study's scene and run control (case A by
+default) run to ``--cap`` (past the first break at every N tried); each (N, seed, alpha) is one JSON
+line of ``--json``, so that parts run in separate processes and members already in the log are
+skipped.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import pathlib
+
+import jax
+import numpy as np
+
+jax.config.update("jax_enable_x64", True)
+
+import jaxcrush as jc  # noqa: E402
+from jaxcrush.study.claims import lateral_imbalance  # noqa: E402
+
+from _machine import describe_machine  # noqa: E402
+
+
+def member(n, seed, alpha_deg, case, cap):
+    tess = jc.tessellate_cylinder(n, seed=seed)
+    res = jc.simulate(tess, jc.Scene.three_contacts(math.radians(alpha_deg), case), max_displacement=cap,
+                      stop_after_peak=None, progress=False)
+    broken = res.broken_count.sum(axis=1)
+    # A run with no break by the cap is judged over its whole length past 0.3 of the cap.
+    first_break = float(res.top_displacement[np.argmax(broken > 0)]) if broken.any() else float("nan")
+    before, _ = lateral_imbalance(res.wall_names, res.wall_normal_force, broken, res.top_displacement,
+                                  first_break if broken.any() else cap, float("inf"))
+    return dict(first_break=first_break, imbalance=before, steps=res.steps, wall_s=res.wall_time,
+                records=len(broken))
+
+
+def tables(rows) -> str:
+    lines = ["| N | alpha deg | case | seeds | imbalance before the first break: mean | median | largest "
+             "| runs below 5 % | first break, mean (d) |", "|---|---|---|---|---|---|---|---|---|"]
+    for key in sorted({(r["cells"], r["alpha"], r["case"]) for r in rows}):
+        rs = [r for r in rows if (r["cells"], r["alpha"], r["case"]) == key and np.isfinite(r["imbalance"])]
+        x = np.array([r["imbalance"] for r in rs])
+        lines.append(f"| {key[0]} | {key[1]:g} | {key[2]} | {len(rs)} | {100 * x.mean():.1f} % | "
+                     f"{100 * np.median(x):.1f} % | {100 * x.max():.1f} % | {int((x < 0.05).sum())} of {len(x)} | "
+                     f"{np.mean([r['first_break'] for r in rs]):.3g} |")
+    return "\n".join(lines + ["", "Machines: " + "; ".join(sorted({r["machine"] for r in rows}))])
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--sizes", type=int, nargs="+", default=[200, 500, 1000, 2000])
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3])
+    ap.add_argument("--alphas", type=float, nargs="+", default=[30.0, 60.0], help="degrees")
+    ap.add_argument("--case", choices=["A", "B"], default="A")
+    ap.add_argument("--cap", type=float, default=7e-4, help="displacement cap (d): past the first break")
+    ap.add_argument("--json", help="the log, one JSON line per run (appended; runs in it are skipped)")
+    ap.add_argument("--tables-from", nargs="+")
+    args = ap.parse_args()
+    if args.tables_from:
+        print(tables([json.loads(line) for p in args.tables_from for line in pathlib.Path(p).read_text().splitlines()]))
+        return
+    if not args.json:
+        raise SystemExit("--json LOG is needed to run (or --tables-from LOG to tabulate)")
+    log = pathlib.Path(args.json)
+    done = {(r["cells"], r["seed"], r["alpha"], r["case"]) for r in map(json.loads, log.read_text().splitlines())} \
+        if log.exists() else set()
+    machine = describe_machine().lstrip("# ")
+    for n in args.sizes:
+        for seed in args.seeds:
+            for alpha in args.alphas:
+                if (n, seed, alpha, args.case) in done:
+                    continue
+                row = dict(cells=n, seed=seed, alpha=alpha, case=args.case, machine=machine,
+                           **member(n, seed, alpha, args.case, args.cap))
+                with open(log, "a") as f:
+                    f.write(json.dumps(row) + "\n")
+                print(f"N={n} seed {seed} alpha {alpha:g}: imbalance {100 * row['imbalance']:.1f} % before the "
+                      f"first break at {row['first_break']:.3g} d ({row['steps']} steps, {row['wall_s']:.0f} s)",
+                      flush=True)
+
+
+if __name__ == "__main__":
+    main()
