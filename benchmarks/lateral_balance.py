@@ -12,7 +12,7 @@ mirrors the forces), so an imbalance is the grain's heterogeneity, which should 
 cells under each contact get smaller. Each run is the study's scene and run control (case A by
 default) run to ``--cap`` (past the first break at every N tried); each (N, seed, alpha) is one JSON
 line of ``--json``, so that parts run in separate processes and members already in the log are
-skipped.
+skipped. The log keeps each run's lateral forces against the top displacement.
 """
 
 from __future__ import annotations
@@ -42,18 +42,25 @@ def member(n, seed, alpha_deg, case, cap):
     first_break = float(res.top_displacement[np.argmax(broken > 0)]) if broken.any() else float("nan")
     before, _ = lateral_imbalance(res.wall_names, res.wall_normal_force, broken, res.top_displacement,
                                   first_break if broken.any() else cap, float("inf"))
-    return dict(first_break=first_break, imbalance=before, steps=res.steps, wall_s=res.wall_time,
-                records=len(broken))
+    f = res.wall_normal_force
+    right, left = f[:, res.wall_names.index("right")], f[:, res.wall_names.index("left")]
+    last = int(np.argmax(broken > 0)) - 1 if broken.any() else len(broken) - 1  # the last record before it
+    return dict(first_break=first_break, imbalance=before,
+                imbalance_last=float(abs(right[last] - left[last]) / (0.5 * (right[last] + left[last]))),
+                steps=res.steps, wall_s=res.wall_time, top_displacement=res.top_displacement.tolist(),
+                right=right.tolist(), left=left.tolist(), broken=broken.tolist())
 
 
 def tables(rows) -> str:
-    lines = ["| N | alpha deg | case | seeds | imbalance before the first break: mean | median | largest "
-             "| runs below 5 % | first break, mean (d) |", "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| N | alpha deg | case | seeds | imbalance before the first break (claim 9's measure): mean | largest "
+             "| runs below 5 % | at the last record before it: mean | largest | first break, mean (d) |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for key in sorted({(r["cells"], r["alpha"], r["case"]) for r in rows}):
         rs = [r for r in rows if (r["cells"], r["alpha"], r["case"]) == key and np.isfinite(r["imbalance"])]
         x = np.array([r["imbalance"] for r in rs])
-        lines.append(f"| {key[0]} | {key[1]:g} | {key[2]} | {len(rs)} | {100 * x.mean():.1f} % | "
-                     f"{100 * np.median(x):.1f} % | {100 * x.max():.1f} % | {int((x < 0.05).sum())} of {len(x)} | "
+        last = np.array([r["imbalance_last"] for r in rs])
+        lines.append(f"| {key[0]} | {key[1]:g} | {key[2]} | {len(rs)} | {100 * x.mean():.1f} % | {100 * x.max():.1f} % | "
+                     f"{int((x < 0.05).sum())} of {len(x)} | {100 * last.mean():.1f} % | {100 * last.max():.1f} % | "
                      f"{np.mean([r['first_break'] for r in rs]):.3g} |")
     return "\n".join(lines + ["", "Machines: " + "; ".join(sorted({r["machine"] for r in rows}))])
 
@@ -64,7 +71,7 @@ def main():
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3])
     ap.add_argument("--alphas", type=float, nargs="+", default=[30.0, 60.0], help="degrees")
     ap.add_argument("--case", choices=["A", "B"], default="A")
-    ap.add_argument("--cap", type=float, default=7e-4, help="displacement cap (d): past the first break")
+    ap.add_argument("--cap", type=float, default=8e-4, help="displacement cap (d): past the first break")
     ap.add_argument("--json", help="the log, one JSON line per run (appended; runs in it are skipped)")
     ap.add_argument("--tables-from", nargs="+")
     args = ap.parse_args()
