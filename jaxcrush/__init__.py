@@ -22,7 +22,7 @@ from .run.ensemble import Member, simulate_ensemble
 from .run.gradients import EnsembleSensitivity, FmaxObjective, Sensitivity, ensemble_fmax_and_grad, fmax_and_grad
 from .run.simulate import simulate
 from .run.stepping import init, step
-from .study.analysis import classify_pattern, crack_surface, damage_zone_width, percolation
+from .study.analysis import LIGAMENT, classify_pattern, crack_surface, damage_zone_width, parts, percolation
 from .study.study import Study, run_study
 
 __all__ = [
@@ -38,6 +38,8 @@ __all__ = [
     "fmax_and_grad",
     "fragments",
     "init",
+    "LIGAMENT",
+    "parts",
     "percolation",
     "Params",
     "Polytope",

@@ -19,7 +19,8 @@ from .io.export import cells_mesh, write_mesh
 from .io.plot import plot_broken_bonds, plot_force_displacement
 from .io.store import write_members
 from .run.simulate import simulate
-from .study.analysis import broken_before, classify_pattern, crack_surface, damage_zone_width, percolation
+from .study.analysis import (LIGAMENT, broken_before, classify_pattern, crack_surface, damage_zone_width, parts,
+                             percolation)
 
 DEFAULT_CELLS = 300
 
@@ -51,10 +52,12 @@ def _cmd_run(args) -> int:
         checkpoint.unlink(missing_ok=True)
     _write_member_outputs(tess, res, out)
     broken = res.bond_break_step >= 0
-    frags = fragments(tess, ~broken)
+    frags, split = fragments(tess, ~broken), parts(tess, ~broken)
     _, percolated = percolation(tess, res.bond_break_step, res.record_every, res.top_displacement)
     print(f"  fragments above 10 % of the mass: {frags.main()} ({', '.join(f'{m:.2f}' for m in frags.mass[:3])}); "
-          f"percolation at {percolated:.4g} d ({percolated / res.delta_crit:.2f} delta_crit); "
+          f"parts (ligaments up to {LIGAMENT:g} d x h apart): {split.main()} "
+          f"({', '.join(f'{m:.2f}' for m in split.mass[:3])}); percolation at {percolated:.4g} d "
+          f"({percolated / res.delta_crit:.2f} delta_crit); "
           f"pattern: {classify_pattern(tess, broken, None)}; "
           f"damage zone width {damage_zone_width(tess, broken):.3g} d")
     print(f"wrote {out}/results.h5, curve.csv, force_displacement.png, broken_bonds.png, cells.vtu (final "
@@ -240,7 +243,8 @@ def _cmd_reproduce(args) -> int:
     from .study.study import PAPER_ALPHAS, PARTIAL_STUDY, Study, run_study
 
     if args.study is not None:
-        study = Study.load(args.study)
+        # Today's crack rules, applied to the saved break records.
+        study = Study.load(args.study).reanalysed()
         print(f"redrawing the report of {args.study} ({len(study.runs)} runs at N = {study.cells})")
         path = write_report(study, args.out)
         print(f"wrote {path} and the figures in {args.out}")

@@ -34,7 +34,33 @@ def test_fragments_of_a_cut_are_the_two_sides(grain):
         jc.fragments(grain, np.ones(3, bool))
 
 
-def test_percolation_is_the_first_record_with_two_main_fragments(grain):
+def test_parts_count_two_sides_joined_by_a_ligament_apart(grain):
+    # The cut x = 0 with some of its faces left intact: one fragment, but two parts while the
+    # intact faces hold at most LIGAMENT of the section d x h (= 0.5).
+    side = grain.seeds[:, 0] > 0.0
+    cut = np.flatnonzero(crossing(grain, side))
+    area = np.cumsum(grain.face_area[cut])
+    section = 0.5
+    for fraction, split in ((0.05, True), (0.09, True), (0.2, False)):
+        held = cut[: np.searchsorted(area, fraction * section)]  # these faces stay intact
+        intact = np.ones(grain.n_faces, bool)
+        intact[np.setdiff1d(cut, held)] = False
+        assert jc.fragments(grain, intact).main() == 1
+        p = jc.parts(grain, intact)
+        assert p.main() == (2 if split else 1), fraction
+        if split:
+            expect = np.sort([grain.volume[side].sum(), grain.volume[~side].sum()])[::-1] / grain.volume.sum()
+            np.testing.assert_allclose(p.mass[:2], expect, rtol=1e-12)
+            big = side if grain.volume[side].sum() > grain.volume[~side].sum() else ~side
+            assert np.all(p.label[big] == 0) and np.all(p.label[~big] == 1)
+        np.testing.assert_array_equal(jc.parts(grain, intact, ligament=0).label, jc.fragments(grain, intact).label)
+    whole = jc.parts(grain, np.ones(grain.n_faces, bool))
+    assert whole.main() == 1 and len(whole.mass) == 1
+    with pytest.raises(ValueError, match=r"ligament must lie in \[0, 1\).*got 1.5"):
+        jc.parts(grain, np.ones(grain.n_faces, bool), ligament=1.5)
+
+
+def test_percolation_is_the_first_record_with_two_main_parts(grain):
     cut = crossing(grain, grain.seeds[:, 0] > 0.0)
     order = np.argsort(-grain.face_centroid[:, 1])  # the crack runs from top to bottom
     break_step = np.full(grain.n_faces, -1)
@@ -42,9 +68,14 @@ def test_percolation_is_the_first_record_with_two_main_fragments(grain):
     break_step[cut_faces] = np.arange(len(cut_faces))  # one bond per step
     record_every = 7
     top = np.linspace(1e-5, 1e-2, len(cut_faces) // record_every + 3)
-    rec, disp = jc.percolation(grain, break_step, record_every, top)
-    # The cut is complete only once its last bond has broken.
+    # Without ligaments the cut is complete only once its last bond has broken.
+    rec, disp = jc.percolation(grain, break_step, record_every, top, ligament=0)
     assert rec == (len(cut_faces) - 1) // record_every and disp == top[rec]
+    # With them, at the first record whose intact rest of the cut is at most LIGAMENT d x h.
+    rest = grain.face_area[cut_faces].sum() - np.cumsum(grain.face_area[cut_faces])  # after each step
+    ends = (np.arange(len(top)) + 1) * record_every - 1
+    first = int(np.argmax(rest[np.minimum(ends, len(rest) - 1)] <= jc.LIGAMENT * 0.5))
+    assert jc.percolation(grain, break_step, record_every, top)[0] == first < rec
     assert jc.percolation(grain, np.full(grain.n_faces, -1), record_every, top) == (None, pytest.approx(np.nan, nan_ok=True))
 
 

@@ -1,8 +1,15 @@
-"""Post-processing of a run (host side, numpy/scipy): fragments, percolation, the crack
-surface, the damage zone and the crack pattern.
+"""Post-processing of a run (host side, numpy/scipy): fragments, the grain's parts,
+percolation, the crack surface, the damage zone and the crack pattern.
 
 Everything works from the tessellation and the per-bond break steps (``Result.
 bond_break_step [n_bonds]``, -1 while intact), so it applies to any record of a run.
+
+The crack rules (percolation, the pattern, the damage zone's main crack) read the grain's
+*parts* (``parts``): its fragments, with two pieces that hang together only by a ligament of
+intact bonds (at most ``LIGAMENT`` of the diametral section d x h) counted apart. A run whose
+crack has crossed the grain but for such a ligament carries next to nothing (at the 5 % force
+drop of the study's runs the ligaments measured 3-11 % of the section, ``benchmarks/
+ligaments.py``); the strict fragments would call it intact.
 """
 
 from __future__ import annotations
@@ -11,15 +18,101 @@ import math
 
 import meshio
 import numpy as np
+import scipy.linalg
+import scipy.sparse as sp
+import scipy.sparse.linalg
 
 from ..grain.fragments import Fragments, fragments
 from ..grain.tessellation import Tessellation
 from ..io.export import faces_mesh
 
 __all__ = [
-    "Fragments", "fragments", "broken_before", "percolation", "crack_surface", "damage_zone_width",
-    "classify_pattern",
+    "Fragments", "fragments", "LIGAMENT", "parts", "broken_before", "percolation", "crack_surface",
+    "damage_zone_width", "classify_pattern",
 ]
+
+LIGAMENT = 0.1  # the largest intact area joining two parts, as a fraction of the section d x h
+MAIN = 0.1  # a main part (or fragment) holds more than this fraction of the mass
+_DENSE = 400  # parts of at most this many cells are bisected with a dense eigensolver
+
+
+def _section(tess: Tessellation) -> float:
+    """The diametral section d x h of a prism (of another domain: its volume^(2/3))."""
+    dom = tess.domain
+    if hasattr(dom, "diameter") and hasattr(dom, "thickness"):
+        return float(dom.diameter * dom.thickness)
+    return float(tess.volume.sum() ** (2 / 3))
+
+
+def _bisect(cells, p, q, w, volume, least):
+    """The cheapest cut of the connected cells ``cells`` (the intact bonds ``p, q`` among them,
+    areas ``w``) into two sides each above ``least`` volume: spectral bisection (the second
+    generalised eigenvector of the area-weighted graph Laplacian against the cell volumes,
+    whose level sets follow the narrowest necks) with a sweep over its order. Returns
+    ``(area, side mask over cells)`` or ``(inf, None)`` where no such cut exists."""
+    n = len(cells)
+    local = np.full(volume.shape[0], -1)
+    local[cells] = np.arange(n)
+    i, j = local[p], local[q]
+    lap = sp.coo_matrix((np.concatenate([-w, -w]), (np.concatenate([i, j]), np.concatenate([j, i]))), shape=(n, n))
+    lap = (lap + sp.diags(np.asarray(-lap.sum(axis=1)).ravel())).tocsc()
+    vol = volume[cells]
+    if n <= _DENSE:
+        _, vec = scipy.linalg.eigh(lap.toarray(), np.diag(vol), subset_by_index=[1, 1])
+    else:
+        # Shift-invert just below 0: (L + s M) is positive definite, the two smallest modes are found.
+        shift = -1e-6 * lap.diagonal().mean() / vol.mean()
+        val, vec = scipy.sparse.linalg.eigsh(lap, k=2, M=sp.diags(vol).tocsc(), sigma=shift, which="LM")
+        vec = vec[:, [int(np.argmax(val))]]
+    order = np.argsort(vec[:, 0], kind="stable")
+    pos = np.empty(n, int)
+    pos[order] = np.arange(n)
+    # cut[k]: the area of the bonds with one cell among the first k of the order.
+    lo, hi = np.minimum(pos[i], pos[j]), np.maximum(pos[i], pos[j])
+    cut = np.cumsum(np.bincount(lo + 1, w, n + 1) - np.bincount(hi + 1, w, n + 1))
+    before = np.concatenate([[0.0], np.cumsum(vol[order])])
+    ok = (before > least) & (before[-1] - before > least)
+    if not ok.any():
+        return np.inf, None
+    k = int(np.flatnonzero(ok)[np.argmin(cut[ok])])
+    side = np.zeros(n, bool)
+    side[order[:k]] = True
+    return float(cut[k]), side
+
+
+def parts(tess: Tessellation, intact: np.ndarray, ligament: float = LIGAMENT, threshold: float = MAIN) -> Fragments:
+    """The grain's parts under the bonds ``intact [n_bonds]``: its fragments, each fragment
+    above ``threshold`` of the mass split further, recursively, wherever intact faces of total
+    area at most ``ligament`` x the section d x h join two pieces each above ``threshold`` of
+    the mass (found by spectral bisection, ``_bisect``). ``ligament = 0`` gives the fragments.
+    Labels and masses as ``fragments``'s (by decreasing mass)."""
+    if not (0 <= ligament < 1):
+        raise ValueError(f"ligament must lie in [0, 1) (a fraction of the section d x h), got {ligament!r}")
+    intact = np.asarray(intact, bool)
+    frags = fragments(tess, intact)
+    if ligament == 0:
+        return frags
+    p, q = tess.face_cells[intact].T
+    w = tess.face_area[intact]
+    least, limit = threshold * tess.volume.sum(), ligament * _section(tess)
+    label = frags.label.copy()
+    todo = list(range(frags.main(threshold)))
+    while todo:
+        old = todo.pop()
+        cells = np.flatnonzero(label == old)
+        if tess.volume[cells].sum() <= 2 * least:
+            continue
+        inside = (label[p] == old) & (label[q] == old)
+        area, side = _bisect(cells, p[inside], q[inside], w[inside], tess.volume, least)
+        if area <= limit:
+            new = label.max() + 1
+            label[cells[side]] = new
+            todo += [old, new]
+    mass = np.bincount(label, weights=tess.volume) / tess.volume.sum()
+    order = np.argsort(-mass, kind="stable")
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    return Fragments(label=rank[label], mass=mass[order])
 
 
 def broken_before(break_step: np.ndarray, step: int) -> np.ndarray:
@@ -28,8 +121,8 @@ def broken_before(break_step: np.ndarray, step: int) -> np.ndarray:
 
 
 def percolation(tess: Tessellation, break_step: np.ndarray, record_every: int, top_displacement: np.ndarray,
-                threshold: float = 0.1) -> tuple[int | None, float]:
-    """The first record at which the crack percolates: two or more fragments each above
+                threshold: float = MAIN, ligament: float = LIGAMENT) -> tuple[int | None, float]:
+    """The first record at which the crack percolates: two or more parts (``parts``) each above
     ``threshold`` of the mass. Returns ``(record index, top displacement)`` or ``(None, nan)``.
 
     Args:
@@ -39,10 +132,10 @@ def percolation(tess: Tessellation, break_step: np.ndarray, record_every: int, t
         raise ValueError(f"threshold must lie in (0, 0.5), got {threshold!r}")
     top_displacement = np.asarray(top_displacement)
     ends = (np.arange(len(top_displacement)) + 1) * record_every
-    # Fragments change only where bonds break: bisect over the records (percolation is
-    # monotone, a broken bond never heals).
+    # Parts change only where bonds break: bisect over the records (percolation is monotone,
+    # a broken bond never heals).
     def split(r):
-        return fragments(tess, ~broken_before(break_step, ends[r])).main(threshold) >= 2
+        return parts(tess, ~broken_before(break_step, ends[r]), ligament, threshold).main(threshold) >= 2
 
     if len(ends) == 0 or not split(len(ends) - 1):
         return None, float("nan")
@@ -69,9 +162,9 @@ def crack_surface(tess: Tessellation, break_step: np.ndarray, break_mode: np.nda
 
 
 def _main_crack(tess, frags: Fragments, broken: np.ndarray) -> np.ndarray:
-    """The broken faces that bound a main fragment (above 10 % of the mass): their two cells
-    lie in different fragments, at least one of them main. A broken bond inside a fragment
-    (a micro-crack that separates nothing) is not part of it."""
+    """The broken faces that bound a main part (above 10 % of the mass): their two cells lie in
+    different parts, at least one of them main. A broken bond inside a part (a micro-crack
+    that separates nothing) is not part of it."""
     a, b = frags.label[tess.face_cells[:, 0]], frags.label[tess.face_cells[:, 1]]
     main = frags.main()
     return broken & (a != b) & ((a < main) | (b < main))
@@ -81,9 +174,9 @@ def damage_zone_width(tess: Tessellation, broken: np.ndarray, quantile: float = 
     """Width of the band around the main crack surface that holds ``quantile`` of the broken
     faces (by area): twice that quantile of the in-section distance from each broken face's
     centroid to the nearest face of the main crack (``_main_crack``). NaN while the grain is
-    in one piece."""
+    one part."""
     broken = np.asarray(broken, bool)
-    frags = fragments(tess, ~broken)
+    frags = parts(tess, ~broken)
     if frags.main() < 2:
         return float("nan")
     crack = tess.face_centroid[_main_crack(tess, frags, broken)]
@@ -109,7 +202,7 @@ def classify_pattern(tess: Tessellation, broken: np.ndarray, alpha: float | None
     ``alpha`` (the lateral contacts' half angle; None for the diametral scene), the lateral
     contacts L = (+-R sin alpha, -R cos alpha):
 
-    * "intact": fewer than two fragments above 10 % of the mass;
+    * "intact": fewer than two parts (``parts``) above 10 % of the mass;
     * "diametral": at least ``share`` of the broken area within ``band`` (units of d) of the
       plane x = 0, spanning at least 0.6 d in y (the crack runs between the top and bottom
       contacts);
@@ -118,7 +211,7 @@ def classify_pattern(tess: Tessellation, broken: np.ndarray, alpha: float | None
     * "other": anything else.
     """
     broken = np.asarray(broken, bool)
-    if fragments(tess, ~broken).main() < 2:
+    if parts(tess, ~broken).main() < 2:
         return "intact"
     x = tess.face_centroid[broken][:, :2]
     w = tess.face_area[broken] / tess.face_area[broken].sum()

@@ -19,7 +19,7 @@ import numpy as np  # noqa: E402
 from matplotlib.collections import PolyCollection  # noqa: E402
 from scipy.spatial import ConvexHull  # noqa: E402
 
-from ..grain.fragments import fragments  # noqa: E402
+from .analysis import parts  # noqa: E402
 from ..grain.tessellation import tessellate_cylinder  # noqa: E402
 from .study import first_peak  # noqa: E402
 
@@ -64,10 +64,11 @@ def _grain(n_cells: int, replicate: int):
 
 
 def _panel(ax, tess, outlines, run, upto: int, top_displacement, title: str):
-    """Cells filled by fragment, broken faces coloured by the top displacement at break."""
+    """Cells filled by part (``analysis.parts``, the crack rules' reading), broken faces
+    coloured by the top displacement at break."""
     broken = (run.break_record >= 0) & (run.break_record <= upto)
-    frags = fragments(tess, ~broken)
-    # Fragments are numbered by decreasing mass: the main ones (Fragments.main) come first.
+    frags = parts(tess, ~broken)
+    # Parts are numbered by decreasing mass: the main ones (Fragments.main) come first.
     main = frags.main()
     colours = [_FRAGMENT_COLOURS[f % len(_FRAGMENT_COLOURS)] if f < main else "0.85" for f in frags.label]
     ax.add_collection(PolyCollection(outlines, facecolors=colours, edgecolors="none", alpha=0.18))
@@ -86,14 +87,14 @@ def _panel(ax, tess, outlines, run, upto: int, top_displacement, title: str):
     ax.set_aspect("equal")
     ax.set_xticks([])
     ax.set_yticks([])
-    ax.set_title(f"{title}\n{len(faces)} broken, {main} fragment(s) > 10 %", fontsize=8)
+    ax.set_title(f"{title}\n{len(faces)} broken, {main} part(s) > 10 %", fontsize=8)
     return plt.cm.ScalarMappable(norm=norm, cmap="viridis")
 
 
 def draw_scene(runs, path) -> bool:
     """One row per replicate of a scene: the cross-section at the first peak and at the end
-    (broken faces coloured by the top displacement at break, cells filled by fragment, the
-    fragments above 10 % of the mass in colour), then every wall's force and the broken
+    (broken faces coloured by the top displacement at break, cells filled by part, the parts
+    above 10 % of the mass in colour), then every wall's force and the broken
     bonds against the top displacement (a run that diverged says so, its force axis held at
     twice its first peak). Returns False (nothing written) for runs saved
     without ``break_record``."""

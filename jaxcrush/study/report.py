@@ -161,8 +161,9 @@ def write_report(study, out) -> pathlib.Path:
     lines += ["", "Figures: " + ", ".join(f"`{f}`" for f in FIGURES), ""]
     if drawn:
         lines += ["## Scenes", "", "Each replicate: the cross-section seen along the axis at the first peak and at "
-                  "the end (broken faces coloured by the top displacement at break, cells filled by fragment, "
-                  "fragments above 10 % of the mass in colour), and every wall's force with the broken bonds.", ""]
+                  "the end (broken faces coloured by the top displacement at break, cells filled by part, "
+                  "parts above 10 % of the mass in colour: `jc.parts`), and every wall's force with the broken "
+                  "bonds.", ""]
         lines += [f"### {scene_label(runs[0])}\n\n![{k}](scenes/{k}.png)\n" for k, runs in groups.items() if k in drawn]
     else:
         lines += ["No scene pictures: this study was saved without the runs' break records.", ""]

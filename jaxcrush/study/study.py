@@ -105,6 +105,26 @@ class Study:
         grains and scene a size run at that N would have)."""
         return self.select(kind="size") + self.select(kind="alpha", case="A", alpha=0.0)
 
+    def reanalysed(self) -> "Study":
+        """A copy whose runs' crack measures (pattern, percolation, damage width) are those of
+        today's rules (``analysis``), recomputed from each run's break records on its
+        regenerated tessellation; runs saved without break records keep theirs."""
+        grains = {}
+
+        def again(r):
+            if r.break_record is None:
+                return r
+            key = (r.n_cells, r.replicate)
+            if key not in grains:
+                grains[key] = tessellate_cylinder(r.n_cells, seed=r.replicate)
+            if grains[key].n_faces != r.n_bonds:
+                raise ValueError(f"run {run_key(r)}: the regenerated grain has {grains[key].n_faces} bonds, the run "
+                                 f"{r.n_bonds}")
+            return dataclasses.replace(r, **crack_measures(grains[key], r.break_record, r.top_displacement,
+                                                           _scene_alpha(r.kind, r.alpha)))
+
+        return self.replace_runs([again(r) for r in self.runs])
+
     def save(self, path) -> None:
         """Write the study to ``path`` (.npz, no pickles), atomically; ``Study.load`` reads it."""
         meta = {k: getattr(self, k) for k in ("cells", "replicates", "alphas", "sizes", "wall_time", "command",
@@ -162,6 +182,16 @@ def first_peak(force: np.ndarray, broken: np.ndarray, drop: float = FIRST_PEAK_D
     return int(np.argmax(force[:end]))
 
 
+def crack_measures(tess, break_record: np.ndarray, top_displacement: np.ndarray, alpha) -> dict:
+    """A run's ``pattern``, ``percolation`` (top displacement) and ``damage_width`` at its end
+    from ``break_record [n_bonds]`` (the record in which each bond broke, -1 if it held) and
+    ``top_displacement [T]``; ``alpha``: the pattern rule's (None for the diametral scene)."""
+    final = break_record >= 0
+    _, perc = percolation(tess, break_record, 1, top_displacement)
+    return dict(pattern=classify_pattern(tess, final, alpha), percolation=perc,
+                damage_width=damage_zone_width(tess, final))
+
+
 def summarise(tess, res, kind, case, alpha, replicate, shift=0.0) -> RunSummary:
     loading = res.wall_names.index("top")
     force = res.wall_normal_force[:, loading]
@@ -175,20 +205,18 @@ def summarise(tess, res, kind, case, alpha, replicate, shift=0.0) -> RunSummary:
         first_xy = tess.face_centroid[first_faces][:, :2]
     else:
         first_xy = np.zeros((0, 2))
-    _, perc = percolation(tess, res.bond_break_step, res.record_every, res.top_displacement)
+    break_record = np.where(final, res.bond_break_step // res.record_every, -1).astype(np.int32)
     return RunSummary(
         kind=kind, case=case, alpha=alpha, n_cells=tess.n_cells, replicate=replicate, shift=shift,
         fmax=float(force[peak]), delta_crit=float(res.top_displacement[peak]), n_bonds=tess.n_faces,
         status=res.status,
         wall_names=res.wall_names, top_displacement=res.top_displacement,
         wall_normal_force=res.wall_normal_force, broken=broken_total,
-        pattern=classify_pattern(tess, final, _scene_alpha(kind, alpha)),
-        percolation=perc, damage_width=damage_zone_width(tess, final),
+        **crack_measures(tess, break_record, res.top_displacement, _scene_alpha(kind, alpha)),
         first_break=float(res.top_displacement[first]) if first is not None else float("nan"),
         first_break_xy=first_xy, peak_broken_xy=tess.face_centroid[at_peak][:, :2],
         horizontal_displacement=res.displacement[:, 0], centroid_xy=tess.centroid[:, :2],
-        wall_time=res.wall_time,
-        break_record=np.where(final, res.bond_break_step // res.record_every, -1).astype(np.int32),
+        wall_time=res.wall_time, break_record=break_record,
     )
 
 
