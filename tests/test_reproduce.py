@@ -236,3 +236,18 @@ def test_resume_refuses_a_partial_study_run_to_another_cap(tmp_path, capsys):
     del meta["max_displacement"]
     np.savez(tmp_path / "old.npz", meta=np.array(json.dumps(meta)))
     assert Study.load(tmp_path / "old.npz").max_displacement == RunControl.max_displacement
+
+
+def test_reanalysis_recomputes_the_crack_measures_from_the_break_records():
+    # Fast: no run. A study's crack measures are derived from its break records: blanked, they
+    # come back (the committed study was analysed with today's rules); runs without break
+    # records keep theirs.
+    committed = Study.load(pathlib.Path(__file__).parent.parent / "docs" / "reproduction" / "study.npz")
+    runs = [r for r in committed.runs if r.n_cells <= 200]
+    blank = committed.replace_runs([dataclasses.replace(r, pattern="?", percolation=-1.0, damage_width=-1.0)
+                                    for r in runs] + [dataclasses.replace(runs[0], pattern="?", break_record=None)])
+    again = blank.reanalysed()
+    for a, b in zip(again.runs, runs):
+        assert a.pattern == b.pattern, run_key(b)
+        np.testing.assert_array_equal([a.percolation, a.damage_width], [b.percolation, b.damage_width])
+    assert again.runs[-1].pattern == "?"
