@@ -98,14 +98,14 @@ def test_damage_zone_width_of_a_band(grain):
     x = grain.face_centroid[:, 0]
     cut = crossing(grain, grain.seeds[:, 0] > 0.0)
     assert np.isnan(jc.damage_zone_width(grain, np.zeros(grain.n_faces, bool)))
+    # A clean cut: the band is the cut's own roughness, its faces' centroids within s of x = 0.
+    spread = np.abs(x[cut]).max()
     thin = jc.damage_zone_width(grain, cut)
-    assert thin < 0.05
+    assert thin <= 2 * spread < 0.15
     # Plus a third of the faces within h of the plane (micro-cracks that separate nothing).
     # Against the ideal crack x = 0: twice the area-weighted 90 % quantile of |x| over the
-    # broken faces, within twice the spread s of the crack's face centroids about the plane
-    # (distance to the nearest crack centroid >= |x| - s), plus their spacing above.
+    # broken faces, within twice the spread s (the crack's mean line lies within s of x = 0).
     pick = np.random.default_rng(0).uniform(size=grain.n_faces) < 0.3
-    spread = np.abs(x[cut]).max()
     for h in (0.1, 0.2):
         broken = cut | (pick & (np.abs(x) < h))
         d, w = np.abs(x[broken]), grain.face_area[broken]
@@ -113,7 +113,7 @@ def test_damage_zone_width_of_a_band(grain):
         ideal = 2 * d[order][np.searchsorted(np.cumsum(w[order]) / w.sum(), 0.9)]
         assert ideal > h
         width = jc.damage_zone_width(grain, broken)
-        assert ideal - 2 * spread <= width <= ideal + 2 * spread + 0.05
+        assert ideal - 2 * spread <= width <= ideal + 2 * spread
 
 
 @pytest.mark.parametrize("alpha", [math.pi / 6, math.pi / 3])

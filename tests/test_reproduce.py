@@ -116,7 +116,7 @@ def test_the_committed_study_redraws_its_committed_verdicts(tmp_path):
 
     assert len(verdicts(tmp_path / "report.md")) == 13
     assert verdicts(tmp_path / "report.md") == verdicts(committed / "report.md")
-    assert [verdict for *_, verdict in evaluate_claims(Study.load(committed / "study.npz"))].count("pass") == 6
+    assert [verdict for *_, verdict in evaluate_claims(Study.load(committed / "study.npz"))].count("pass") == 7
 
 
 @pytest.mark.slow

@@ -171,17 +171,22 @@ def _main_crack(tess, frags: Fragments, broken: np.ndarray) -> np.ndarray:
 
 
 def damage_zone_width(tess: Tessellation, broken: np.ndarray, quantile: float = 0.9) -> float:
-    """Width of the band around the main crack surface that holds ``quantile`` of the broken
-    faces (by area): twice that quantile of the in-section distance from each broken face's
-    centroid to the nearest face of the main crack (``_main_crack``). NaN while the grain is
-    one part."""
+    """Width of the band along the main crack that holds ``quantile`` of the broken faces (by
+    area): twice that quantile of each broken face's in-section distance from the main crack's
+    mean line (the area-weighted least-squares line, seen along the axis, through the
+    centroids of the faces of ``_main_crack``). Meant for one straight crack (the diametral
+    one, claim 10); the crack's own roughness counts as damage, as it does on a picture of the
+    broken faces seen along the axis. NaN while the grain is one part."""
     broken = np.asarray(broken, bool)
     frags = parts(tess, ~broken)
     if frags.main() < 2:
         return float("nan")
-    crack = tess.face_centroid[_main_crack(tess, frags, broken)]
-    x = tess.face_centroid[broken]
-    d = np.sqrt(((x[:, None, :2] - crack[None, :, :2]) ** 2).sum(-1)).min(axis=1)  # in the cross-section
+    crack = _main_crack(tess, frags, broken)
+    c, wc = tess.face_centroid[crack][:, :2], tess.face_area[crack]
+    centre = (wc[:, None] * c).sum(axis=0) / wc.sum()
+    spread = ((c - centre) * wc[:, None]).T @ (c - centre)
+    normal = np.linalg.eigh(spread)[1][:, 0]  # across the line: the direction of least spread
+    d = np.abs((tess.face_centroid[broken][:, :2] - centre) @ normal)
     w = tess.face_area[broken]
     order = np.argsort(d)
     cum = np.cumsum(w[order]) / w.sum()
