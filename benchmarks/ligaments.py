@@ -27,9 +27,8 @@ from scipy.sparse.csgraph import maximum_flow
 from scipy.spatial import cKDTree
 
 import jaxcrush as jc
+from jaxcrush.grain.fragments import _section
 from jaxcrush.study.analysis import _main_crack, classify_pattern, damage_zone_width, parts
-
-_section = jc.study.analysis._section  # the diametral section d x h
 _SCALE = 1e6  # maximum_flow takes integer capacities: face areas in units of 1e-6 d^2
 
 

@@ -43,6 +43,7 @@ def test_round_trip(tmp_path, stored):
     np.testing.assert_array_equal(m.final["rotation"], res.rotation)
     np.testing.assert_allclose(m.tessellation().volume, tess.volume, rtol=1e-12)
     assert m.fragment_mass.sum() == pytest.approx(1.0)
+    np.testing.assert_array_equal(m.part_label, jc.parts(tess, res.bond_break_step < 0).label)
     assert attrs["format_version"] == FORMAT_VERSION and attrs["units"]["force"] == "k* d^2"
     bonds = m.bonds
     assert bonds["cells"].shape == (len(res.bond_break_step), 2)

@@ -23,7 +23,7 @@ from .._result import RECORD_FIELDS, Result
 from .._scene import Scene
 from .._version import __version__
 from ..grain.domain import Polytope
-from ..grain.fragments import fragments
+from ..grain.fragments import fragments, parts
 from ..grain.tessellation import tessellate
 from .serialise import atomic_write, params_to_dict, scene_from_dict, scene_to_dict
 
@@ -64,6 +64,7 @@ class StoredMember:
         scalars: ``fmax``, ``delta_crit``, ``status``, ``steps``, ``dt``, ... .
         seeds ``[n_cells, 3]``, domain_normals ``[f, 3]``, domain_offsets ``[f]``.
         fragment_label ``[n_cells]``, fragment_mass ``[n_fragments]``.
+        part_label ``[n_cells]``, part_mass ``[n_parts]``: the parts (``grain.fragments.parts``).
         bonds: the bond geometry in the reference configuration (bond ``i`` is the face of
             ``final["bond_break_step"][i]``): ``cells`` ``[n_bonds, 2]`` (p < q), ``centroid``
             ``[n_bonds, 3]`` (d), ``normal`` ``[n_bonds, 3]`` (unit, from p to q), ``area``
@@ -83,6 +84,8 @@ class StoredMember:
     domain_offsets: np.ndarray
     fragment_label: np.ndarray
     fragment_mass: np.ndarray
+    part_label: np.ndarray
+    part_mass: np.ndarray
     bonds: dict
 
     def as_result(self):
@@ -144,9 +147,18 @@ def _write_member(g, member, result) -> None:
     _datasets(grain, {"seeds": tess.seeds, "domain_normals": tess.domain.normals,
                       "domain_offsets": tess.domain.offsets}, {"seeds": "d", "domain_normals": "1", "domain_offsets": "d"})
     _write_bonds(g, tess)
-    frags = fragments(tess, result.bond_break_step < 0)
-    _datasets(g, {"fragment_label": frags.label, "fragment_mass": frags.mass},
-              {"fragment_label": "fragment index", "fragment_mass": "m"})
+    frags, split = fragments(tess, result.bond_break_step < 0), parts(tess, result.bond_break_step < 0)
+    _datasets(g, {"fragment_label": frags.label, "fragment_mass": frags.mass, "part_label": split.label,
+                  "part_mass": split.mass},
+              {"fragment_label": "fragment index", "fragment_mass": "m", "part_label": "part index", "part_mass": "m"})
+
+
+def _parts_of(g) -> dict:
+    """A member's parts: stored, or (files written before they were) from its tessellation."""
+    if "part_label" in g:
+        return dict(part_label=g["part_label"][()], part_mass=g["part_mass"][()])
+    split = parts(_tessellation_of(g), g["final/bond_break_step"][()] < 0)
+    return dict(part_label=split.label, part_mass=split.mass)
 
 
 def _datasets(group, arrays: dict, units: dict) -> None:
@@ -226,5 +238,6 @@ def _read_member(key, g) -> StoredMember:
         domain_offsets=g["tessellation/domain_offsets"][()],
         fragment_label=g["fragment_label"][()],
         fragment_mass=g["fragment_mass"][()],
+        **_parts_of(g),
         bonds=({k: g["bonds"][k][()] for k in g["bonds"]} if "bonds" in g else _bond_geometry(_tessellation_of(g))),
     )
