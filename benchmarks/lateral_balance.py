@@ -32,10 +32,13 @@ from jaxcrush.study.claims import lateral_imbalance  # noqa: E402
 
 from _machine import describe_machine  # noqa: E402
 
+_MU_WALLS = jc.Params().mu_walls  # both cases' wall friction (the paper's mu_pw)
 
-def member(n, seed, alpha_deg, case, cap):
+
+def member(n, seed, alpha_deg, case, cap, mu_walls):
     tess = jc.tessellate_cylinder(n, seed=seed)
-    res = jc.simulate(tess, jc.Scene.three_contacts(math.radians(alpha_deg), case), max_displacement=cap,
+    params = jc.Params.for_case(case, **({} if mu_walls is None else {"mu_walls": mu_walls}))
+    res = jc.simulate(tess, jc.Scene.three_contacts(math.radians(alpha_deg), case), params, max_displacement=cap,
                       stop_after_peak=None, progress=False)
     broken = res.broken_count.sum(axis=1)
     # A run with no break by the cap is judged over its whole length past 0.3 of the cap.
@@ -52,16 +55,19 @@ def member(n, seed, alpha_deg, case, cap):
 
 
 def tables(rows) -> str:
-    lines = ["| N | alpha deg | case | seeds | imbalance before the first break (claim 9's measure): mean | largest "
+    lines = ["| N | alpha deg | case | wall friction | seeds | imbalance before the first break (claim 9's measure): mean | largest "
              "| runs below 5 % | at the last record before it: mean | largest | first break, mean (d) |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
-    for key in sorted({(r["cells"], r["alpha"], r["case"]) for r in rows}):
-        rs = [r for r in rows if (r["cells"], r["alpha"], r["case"]) == key and np.isfinite(r["imbalance"])]
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for key in sorted({(r["cells"], r["alpha"], r["case"], r.get("mu_walls", _MU_WALLS)) for r in rows}):
+        rs = [r for r in rows if (r["cells"], r["alpha"], r["case"], r.get("mu_walls", _MU_WALLS)) == key
+              and np.isfinite(r["imbalance"])]
         x = np.array([r["imbalance"] for r in rs])
         last = np.array([r["imbalance_last"] for r in rs])
-        lines.append(f"| {key[0]} | {key[1]:g} | {key[2]} | {len(rs)} | {100 * x.mean():.1f} % | {100 * x.max():.1f} % | "
+        lines.append(f"| {key[0]} | {key[1]:g} | {key[2]} | {key[3]:g} | {len(rs)} | {100 * x.mean():.1f} % | {100 * x.max():.1f} % | "
                      f"{int((x < 0.05).sum())} of {len(x)} | {100 * last.mean():.1f} % | {100 * last.max():.1f} % | "
-                     f"{np.mean([r['first_break'] for r in rs]):.3g} |")
+                     f"{np.nanmean([r['first_break'] for r in rs]):.3g}"
+                     + "".join(f" ({n} without a break by the cap)" for n in [sum(np.isnan(r['first_break']) for r in rs)] if n)
+                     + " |")
     return "\n".join(lines + ["", "Machines: " + "; ".join(sorted({r["machine"] for r in rows}))])
 
 
@@ -71,6 +77,8 @@ def main():
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3])
     ap.add_argument("--alphas", type=float, nargs="+", default=[30.0, 60.0], help="degrees")
     ap.add_argument("--case", choices=["A", "B"], default="A")
+    ap.add_argument("--mu-walls", type=float, default=None,
+                    help="the walls' friction coefficient (default: the case's, Params.for_case)")
     ap.add_argument("--cap", type=float, default=8e-4, help="displacement cap (d): past the first break")
     ap.add_argument("--json", help="the log, one JSON line per run (appended; runs in it are skipped)")
     ap.add_argument("--tables-from", nargs="+")
@@ -81,16 +89,17 @@ def main():
     if not args.json:
         raise SystemExit("--json LOG is needed to run (or --tables-from LOG to tabulate)")
     log = pathlib.Path(args.json)
-    done = {(r["cells"], r["seed"], r["alpha"], r["case"]) for r in map(json.loads, log.read_text().splitlines())} \
-        if log.exists() else set()
+    mu = _MU_WALLS if args.mu_walls is None else args.mu_walls
+    done = {(r["cells"], r["seed"], r["alpha"], r["case"], r.get("mu_walls", _MU_WALLS))
+            for r in map(json.loads, log.read_text().splitlines())} if log.exists() else set()
     machine = describe_machine().lstrip("# ")
     for n in args.sizes:
         for seed in args.seeds:
             for alpha in args.alphas:
-                if (n, seed, alpha, args.case) in done:
+                if (n, seed, alpha, args.case, mu) in done:
                     continue
-                row = dict(cells=n, seed=seed, alpha=alpha, case=args.case, machine=machine,
-                           **member(n, seed, alpha, args.case, args.cap))
+                row = dict(cells=n, seed=seed, alpha=alpha, case=args.case, mu_walls=mu, machine=machine,
+                           **member(n, seed, alpha, args.case, args.cap, args.mu_walls))
                 with open(log, "a") as f:
                     f.write(json.dumps(row) + "\n")
                 print(f"N={n} seed {seed} alpha {alpha:g}: imbalance {100 * row['imbalance']:.1f} % before the "

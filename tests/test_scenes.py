@@ -142,7 +142,8 @@ def test_a_shift_in_zeta0_runs_the_unshifted_scene_first():
 def test_a_mirrored_grain_mirrors_the_lateral_forces(case, tol):
     # The model has no handedness: the grain mirrored in x = 0 gives the lateral forces swapped
     # (so a grain that is its own mirror image gives equal ones): the unequal lateral forces of
-    # a Voronoi grain before its first break (claim 9) are its heterogeneity. In case B the
+    # a Voronoi grain before its first break (claim 9) come from its heterogeneity, through the
+    # walls' friction (benchmarks/lateral_balance.py). In case B the
     # unconverged frictional solve amplifies the round-off of the mirrored tessellation.
     from jaxcrush.grain.tessellation import random_seeds, tessellate
 
