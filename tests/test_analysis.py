@@ -58,6 +58,8 @@ def test_parts_count_two_sides_joined_by_a_ligament_apart(grain):
     assert whole.main() == 1 and len(whole.mass) == 1
     with pytest.raises(ValueError, match=r"ligament must lie in \[0, 1\).*got 1.5"):
         jc.parts(grain, np.ones(grain.n_faces, bool), ligament=1.5)
+    with pytest.raises(ValueError, match=r"threshold must lie in \(0, 0.5\).*got 0.7"):
+        jc.parts(grain, np.ones(grain.n_faces, bool), threshold=0.7)
 
 
 def test_percolation_is_the_first_record_with_two_main_parts(grain):

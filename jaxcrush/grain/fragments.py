@@ -18,6 +18,10 @@ from .tessellation import Tessellation
 __all__ = ["Fragments", "fragments", "LIGAMENT", "MAIN", "parts"]
 
 
+LIGAMENT = 0.1  # the largest intact area joining two parts, as a fraction of the section d x h
+MAIN = 0.1  # a main part (or fragment) holds more than this fraction of the mass
+
+
 @dataclasses.dataclass(frozen=True)
 class Fragments:
     """Connected components of the cell graph over the intact bonds.
@@ -30,7 +34,7 @@ class Fragments:
     label: np.ndarray
     mass: np.ndarray
 
-    def main(self, threshold: float = 0.1) -> int:
+    def main(self, threshold: float = MAIN) -> int:
         """How many fragments exceed ``threshold`` of the mass."""
         return int(np.sum(self.mass > threshold))
 
@@ -50,8 +54,6 @@ def fragments(tess: Tessellation, intact: np.ndarray) -> Fragments:
     return Fragments(label=rank[label], mass=mass[order])
 
 
-LIGAMENT = 0.1  # the largest intact area joining two parts, as a fraction of the section d x h
-MAIN = 0.1  # a main part (or fragment) holds more than this fraction of the mass
 _DENSE = 400  # parts of at most this many cells are bisected with a dense eigensolver
 
 
@@ -107,6 +109,8 @@ def parts(tess: Tessellation, intact: np.ndarray, ligament: float = LIGAMENT, th
     Labels and masses as ``fragments``'s (by decreasing mass)."""
     if not (0 <= ligament < 1):
         raise ValueError(f"ligament must lie in [0, 1) (a fraction of the section d x h), got {ligament!r}")
+    if not (0 < threshold < 0.5):
+        raise ValueError(f"threshold must lie in (0, 0.5) (a fraction of the mass), got {threshold!r}")
     intact = np.asarray(intact, bool)
     frags = fragments(tess, intact)
     if ligament == 0:
