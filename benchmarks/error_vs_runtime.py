@@ -93,6 +93,14 @@ VARIANTS = {
                                     {"params": jc.Params.for_case("B", velocity=jc.Params.velocity * (1 + 1e-12))}),
     "compliant contacts kappa=100": ({"contact_stiffness": 100.0}, {}),
     "compliant contacts kappa=1e4": ({"contact_stiffness": 1e4}, {}),
+    # Compliant face contacts make case B's frictional solve of a step converge (rigid, it does
+    # not: RESULTS.md, "One step from a snapshot").
+    "implicit dashpots K=500 kappa=1e3": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=500),
+                                           "contact_stiffness": 1e3}, {}),
+    "implicit dashpots K=500 kappa=1e4": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=500),
+                                           "contact_stiffness": 1e4}, {}),
+    "implicit dashpots K=200 kappa=1e3": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=200),
+                                           "contact_stiffness": 1e3}, {}),
     "float32": ({"dtype": "float32"}, {}),
 }
 QUICK_VARIANTS = ("default", "explicit dashpots", "apgd K=50", "apgd K=200", "chebyshev K=50", "chebyshev K=100", "jacobi K=100",

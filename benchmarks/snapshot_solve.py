@@ -19,13 +19,18 @@ setting, against the reference solution of the same posed problem:
   is not unique, so this one need not vanish for a converged solve);
 * ``ms``: median wall time of the solve (compiled apart), and the solver's own residual.
 
-Each (seed, damping, at) snapshot logs one JSON line per setting to ``--json``;
+``--contact-stiffness rigid 1e3 ...`` repeats all of it for rigid face contacts and for
+compliant ones (``Scene.contact_stiffness``: kappa times the bond's normal stiffness), each
+from its own run.
+
+Each (seed, damping, stiffness, at) snapshot logs one JSON line per setting to ``--json``;
 ``--tables-from LOG`` prints the mean and the largest error per setting over the snapshots.
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import pathlib
 import statistics
@@ -105,17 +110,19 @@ def run_snapshots(args):
     settings = {name: parse_setting(name) for name in args.settings}
     for seed in args.seeds:
         tess = jc.tessellate_cylinder(args.cells, seed=seed)
-        for damping in args.bond_damping:
-            scene = make_scene(SCENES[args.scene], args.case, bond_damping=damping)
+        for damping, kappa in itertools.product(args.bond_damping, args.contact_stiffness):
+            scene = make_scene(SCENES[args.scene], args.case, bond_damping=damping,
+                               contact_stiffness=None if kappa == "rigid" else float(kappa))
             loading = scene.wall_names.index(next(w.name for w in scene.walls if w.moving))
             for at in args.at:
                 model, params, state, res = snapshot(tess, scene, at)
                 ref_solver = jc.Solver(max_iter=args.reference_iterations)
                 ref, ref_ms = timed(solver_of(scene, model, params, state, ref_solver), repeat=1)
-                head = dict(cells=args.cells, scene=args.scene, case=args.case, seed=seed, damping=damping, at=at,
+                head = dict(cells=args.cells, scene=args.scene, case=args.case, seed=seed, damping=damping,
+                            contacts=kappa, at=at,
                             step=int(res.steps), dt=res.dt, machine=machine,
                             reference=f"apgd {args.reference_iterations}", reference_ms=ref_ms)
-                print(f"seed {seed} {damping} at {at:g} d (step {res.steps}, dt {res.dt:.3g}): "
+                print(f"seed {seed} {damping} {kappa} contacts at {at:g} d (step {res.steps}, dt {res.dt:.3g}): "
                       f"reference {ref_ms:.0f} ms", flush=True)
                 for name, solver in settings.items():
                     out, ms = timed(solver_of(scene, model, params, state, solver))
@@ -129,11 +136,16 @@ def run_snapshots(args):
 
 def tables(rows) -> str:
     lines = []
-    for key in sorted({(r["cells"], r["scene"], r["case"], r["damping"]) for r in rows}):
-        mine = [r for r in rows if (r["cells"], r["scene"], r["case"], r["damping"]) == key]
+    def key_of(r):
+        return r["cells"], r["scene"], r["case"], r["damping"], r.get("contacts", "rigid")
+
+    for key in sorted({key_of(r) for r in rows}):
+        mine = [r for r in rows if key_of(r) == key]
         snaps = sorted({(r["seed"], r["at"]) for r in mine})
         dts = sorted({r["dt"] for r in mine})
-        lines += [f"N = {key[0]}, {key[1]}, case {key[2]}, {key[3]} dashpots (dt {dts[0]:.3g}-{dts[-1]:.3g}); "
+        contacts = "rigid contacts" if key[4] == "rigid" else f"compliant contacts kappa = {key[4]}"
+        lines += [f"N = {key[0]}, {key[1]}, case {key[2]}, {key[3]} dashpots, {contacts} "
+                  f"(dt {dts[0]:.3g}-{dts[-1]:.3g}); "
                   f"{len(snaps)} snapshots (seed, top displacement): {snaps}; reference {mine[0]['reference']}", "",
                   "| setting | loading wall, mean abs | largest | any wall, largest | velocity, mean | largest "
                   "| cell-cell impulses, mean | ms per solve |", "|---|---|---|---|---|---|---|---|"]
@@ -155,6 +167,8 @@ def main():
     ap.add_argument("--case", default="B", choices=["A", "B"])
     ap.add_argument("--seeds", type=int, nargs="+", default=[0])
     ap.add_argument("--bond-damping", nargs="+", default=["explicit", "implicit"], choices=["explicit", "implicit"])
+    ap.add_argument("--contact-stiffness", nargs="+", default=["rigid"],
+                    help="'rigid' or kappa (Scene.contact_stiffness) for each set of snapshots")
     ap.add_argument("--at", type=float, nargs="+", default=[4e-4, 8e-4],
                     help="top displacements (d) at which the snapshots are taken")
     ap.add_argument("--settings", nargs="+", default=["apgd 100", "apgd 200", "apgd 500", "apgd 1000", "apgd 2000"])

@@ -4,6 +4,7 @@ compiled loop does per iteration, and the share of a step outside the solve.
     python benchmarks/solver_cost.py [--sizes 500 2000 5000] [--cases A B]
                                      [--dtypes float64 float32] [--methods apgd jacobi]
                                      [--iterations 100] [--profile] [--reference] [--json out.jsonl]
+                                     [--batch 2 8]
 
 For each size, case, dtype and method: the three-contact scene (alpha = 60 deg, the case's
 default damping and solver) is loaded for 50 steps (50 iterations each) so that contacts are
@@ -21,6 +22,8 @@ numba, one thread: two passes per iteration) on the posed problem, after checkin
 impulses equal the JAX solve's (largest difference relative to the largest impulse). The step at the
 default count gives the s per step, and the one-iteration step less one iteration the share of
 a step outside the solve.
+``--batch B...`` instead times the posed solve of B members vmapped over one tessellation
+against the single solve in the same process (``measure_batch``).
 Pin the process to one core (``taskset -c 0``) for the per-core figures.
 """
 
@@ -30,6 +33,7 @@ import argparse
 import collections
 import dataclasses
 import glob
+import itertools
 import json
 import re
 import shutil
@@ -117,7 +121,8 @@ def _profile(f, args, ops, iterations, points):
     return [(name, t / 3 / iterations / points) for name, t in total.most_common(5)]
 
 
-def measure(tess, case, dtype, method, iterations, profile, reference):
+def loaded(tess, case, dtype, method):
+    """``(scene, model, params, state, points)``: the scene after its loading steps."""
     scene = jc.Scene.three_contacts(np.deg2rad(ALPHA_DEG), case, dtype=dtype)
     scene = scene.replace(solver=dataclasses.replace(scene.solver, method=method))
     model, params, _ = prepare(tess, scene)
@@ -126,12 +131,24 @@ def measure(tess, case, dtype, method, iterations, profile, reference):
     loading = scene.replace(solver=dataclasses.replace(scene.solver, max_iter=50))
     state, _ = run_records(loading, model, params, state, 1, LOAD_STEPS)
     points = int(np.asarray(model.face_mask).sum() + np.asarray(model.wall_mask).sum())
+    return scene, model, params, state, points
 
-    def with_iterations(k):
-        return scene.replace(solver=dataclasses.replace(scene.solver, max_iter=k, tol=0.0))
+
+def _with_iterations(scene, k):
+    return scene.replace(solver=dataclasses.replace(scene.solver, max_iter=k, tol=0.0))
+
+
+def _posed_solver(scene, model, params, k):
+    """The solve alone with ``k`` iterations, a function of the posed problem's arrays."""
+    sc = _with_iterations(scene, k)
+    return lambda c, vf, wf, ii, st: solve_contacts(model, c, params, sc, vf, wf, ii, st, model.dt)
+
+
+def measure(tess, case, dtype, method, iterations, profile, reference):
+    scene, model, params, state, points = loaded(tess, case, dtype, method)
 
     def one_step(k):
-        return run_records.lower(with_iterations(k), model, params, state, 1, 1).compile()
+        return run_records.lower(_with_iterations(scene, k), model, params, state, 1, 1).compile()
 
     def step_seconds(program, repeats=5):
         return _median_seconds(lambda s: program(model, params, s), (state,), repeats=repeats)
@@ -154,14 +171,10 @@ def measure(tess, case, dtype, method, iterations, profile, reference):
     if pose is not None:
         # The solve alone, on the posed problem of the next step.
         posed = jax.jit(pose, static_argnums=0)(scene, model, params, state)
-        args = (model, posed.contacts, params, posed.v_free, posed.w_free, posed.inv_inertia, posed.start)
-
-        def solver_of(k):
-            sc = with_iterations(k)
-            return jax.jit(lambda m, c, p, vf, wf, ii, st: solve_contacts(m, c, p, sc, vf, wf, ii, st, m.dt))
-
-        solve_long = solver_of(iterations + 1)
-        per_iteration = (_median_seconds(solve_long, args) - _median_seconds(solver_of(1), args)) / iterations
+        args = (posed.contacts, posed.v_free, posed.w_free, posed.inv_inertia, posed.start)
+        solve_long = jax.jit(_posed_solver(scene, model, params, iterations + 1))
+        solve_one = jax.jit(_posed_solver(scene, model, params, 1))
+        per_iteration = (_median_seconds(solve_long, args) - _median_seconds(solve_one, args)) / iterations
         row["solve_ns_per_point_iteration"] = 1e9 * per_iteration / points
         if reference and dtype == "float64":
             fused = fused_reference(scene, model, params, posed, iterations)
@@ -179,6 +192,58 @@ def measure(tess, case, dtype, method, iterations, profile, reference):
     return row
 
 
+def measure_batch(tess, case, dtype, method, iterations, batch, profile):
+    """The posed solve of ``batch`` members vmapped on one tessellation (an alpha or parameter
+    sweep's shape: the model shared, each member's contact problem, velocities and warm start
+    its own; here the same posed problem with its values scaled by 1 + 1e-3 m for member m,
+    which the fixed-length loop's cost does not see) against the single solve, in one process:
+    ns per member, point and iteration, and the batched loop body's operations and bytes
+    written per member and point."""
+    scene, model, params, state, points = loaded(tess, case, dtype, method)
+    posed = jax.jit(pose, static_argnums=0)(scene, model, params, state)
+    single = (posed.contacts, posed.v_free, posed.w_free, posed.inv_inertia, posed.start)
+    members = jax.tree_util.tree_map(lambda x: jnp.stack([x * (1 + 1e-3 * m) for m in range(batch)]), single)
+    row = dict(n=tess.n_cells, case=case, dtype=dtype, method=method, contact_points=points, batch=batch)
+    for label, args, wrap in (("single", single, lambda f: f), ("batch", members, jax.vmap)):
+        long = jax.jit(wrap(_posed_solver(scene, model, params, iterations + 1)))
+        one = jax.jit(wrap(_posed_solver(scene, model, params, 1)))
+        per_iteration = (_median_seconds(long, args) - _median_seconds(one, args)) / iterations
+        width = batch if label == "batch" else 1
+        row[f"{label}_ns_per_member_point_iteration"] = 1e9 * per_iteration / (points * width)
+        if label == "batch":
+            compiled = long.lower(*args).compile()
+            ops = loop_body_ops(compiled.as_text())
+            row.update(body_ops=len(ops), body_copies=sum(op == "copy" for _, op, _ in ops),
+                       bytes_written_per_member_point=sum(b for _, _, b in ops) / (points * batch))
+            if profile:
+                row["costliest"] = _profile(compiled, args, ops, iterations + 1, points * batch)
+    row["batch_over_single"] = row["batch_ns_per_member_point_iteration"] / row["single_ns_per_member_point_iteration"]
+    return row
+
+
+def _append(path, row):
+    if path:
+        with open(path, "a") as f:
+            f.write(json.dumps(row) + "\n")
+
+
+def batch_table(args):
+    print("| N | case | dtype | method | contact points | batch | ns per member, point and iteration: single / "
+          "batched | batched over single | batched loop body: ops (copies) | bytes written per member and point |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for n in args.sizes:
+        tess = jc.tessellate_cylinder(n, seed=args.seed)
+        for case, dtype, method, batch in itertools.product(args.cases, args.dtypes, args.methods, args.batch):
+            row = measure_batch(tess, case, dtype, method, args.iterations, batch, args.profile)
+            print(f"| {n} | {case} | {dtype} | {method} | {row['contact_points']} | {batch} | "
+                  f"{row['single_ns_per_member_point_iteration']:.1f} / {row['batch_ns_per_member_point_iteration']:.1f} | "
+                  f"{row['batch_over_single']:.2f} | {row['body_ops']} ({row['body_copies']}) | "
+                  f"{row['bytes_written_per_member_point']:.0f} |", flush=True)
+            if args.profile:
+                print("    costliest: " + ", ".join(f"{name} {ns:.2f} ns" for name, ns in row["costliest"]))
+            _append(args.json, row)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[500, 2000])
@@ -189,9 +254,16 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--profile", action="store_true", help="the five costliest loop-body operations")
     ap.add_argument("--reference", action="store_true", help="the fused reference loop beside (numba, float64)")
+    ap.add_argument("--batch", type=int, nargs="+", default=None,
+                    help="instead: the posed solve of this many vmapped members against the single solve")
     ap.add_argument("--json", default=None, help="append one JSON line per row to this file")
     args = ap.parse_args()
     print(describe_machine())
+    if args.batch:
+        if pose is None:
+            raise SystemExit("--batch needs dynamics.step.pose (the tree times whole steps only)")
+        batch_table(args)
+        return
     print("| N | case | dtype | method | contact points | ms per iteration | ns per point and iteration "
           "(in a step / the solve alone) "
           "| loop-body ops (fusions, copies) | bytes written per point and iteration | s per step "
@@ -213,9 +285,7 @@ def main():
                           f"({row['iterations_per_step']}) | {100 * row['outside_solve']:.0f} % | {ref} |", flush=True)
                     if args.profile:
                         print("    costliest: " + ", ".join(f"{name} {ns:.2f} ns" for name, ns in row["costliest"]))
-                    if args.json:
-                        with open(args.json, "a") as f:
-                            f.write(json.dumps(row) + "\n")
+                    _append(args.json, row)
 
 
 if __name__ == "__main__":
