@@ -99,6 +99,8 @@ VARIANTS = {
                                            "contact_stiffness": 1e3}, {}),
     "implicit dashpots K=500 kappa=1e4": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=500),
                                            "contact_stiffness": 1e4}, {}),
+    "implicit dashpots K=500 kappa=1e5": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=500),
+                                           "contact_stiffness": 1e5}, {}),
     "implicit dashpots K=200 kappa=1e3": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=200),
                                            "contact_stiffness": 1e3}, {}),
     "float32": ({"dtype": "float32"}, {}),
