@@ -204,3 +204,32 @@ def test_face_rows_are_the_gap_rates(case):
     mask = np.asarray(model.face_mask)
     rows, rate = np.asarray(rows)[mask], np.asarray(rate)[mask]
     np.testing.assert_allclose(rows, rate, rtol=1e-9, atol=1e-12)
+
+
+def test_the_member_scatter_equals_each_members_scatter_and_its_derivatives():
+    # vmapped over members with one shared index (an alpha sweep), the reduction onto the cells
+    # runs as one scatter of member-offset rows: each member's sum must be its own scatter, and
+    # forward and reverse derivatives those of the plain scatter.
+    from jaxcrush.dynamics import vec
+
+    rng = np.random.default_rng(0)
+    n, m, members = 7, 40, 3
+    index = jnp.asarray(rng.integers(0, n, m))
+    values = jnp.asarray(rng.normal(size=(members, m, 6)))
+    plain = lambda v, i: jnp.zeros((n, 6)).at[i].add(v)  # noqa: E731
+    want = np.stack([plain(v, index) for v in values])
+    np.testing.assert_allclose(jax.vmap(lambda v: vec.scatter_add(v, index, n))(values), want, rtol=1e-14)
+    # members with their own indices, and an unbatched value with batched indices
+    indices = jnp.asarray(rng.integers(0, n, (members, m)))
+    np.testing.assert_allclose(jax.vmap(lambda v, i: vec.scatter_add(v, i, n))(values, indices),
+                               np.stack([plain(v, i) for v, i in zip(values, indices)]), rtol=1e-14)
+    np.testing.assert_allclose(jax.vmap(lambda i: vec.scatter_add(values[0], i, n))(indices),
+                               np.stack([plain(values[0], i) for i in indices]), rtol=1e-14)
+    # derivatives, vmapped: a nonlinear function of the sums
+    weights = jnp.asarray(rng.normal(size=(n, 6)))
+    f = lambda v: jnp.sum(weights * jnp.sin(vec.scatter_add(v, index, n)))  # noqa: E731
+    g = lambda v: jnp.sum(weights * jnp.sin(plain(v, index)))  # noqa: E731
+    np.testing.assert_allclose(jax.vmap(jax.grad(f))(values), jax.vmap(jax.grad(g))(values), rtol=1e-13)
+    tangent = jnp.ones_like(values)
+    np.testing.assert_allclose(jax.vmap(lambda v, t: jax.jvp(f, (v,), (t,))[1])(values, tangent),
+                               jax.vmap(lambda v, t: jax.jvp(g, (v,), (t,))[1])(values, tangent), rtol=1e-13)

@@ -16,6 +16,8 @@ tuples (``join`` stacks them back). Why tuples:
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 
@@ -115,7 +117,46 @@ def combine(weights, vectors) -> tuple:
     return add(*(scale(weights[..., m], v) for m, v in enumerate(vectors)))
 
 
+def _scatter(values, index, n):
+    return jnp.zeros((n,) + values.shape[1:], values.dtype).at[index].add(values)
+
+
+@functools.lru_cache(maxsize=None)
+def _member_scatter(n: int):
+    """``_scatter`` into ``n`` rows, batched as one scatter of member-offset rows.
+
+    vmapped as it is (members with one shared ``index``), the scatter's batch becomes a window
+    dimension, and XLA:CPU first copies the values into a member-minor array: a strided pass
+    as costly as the scatter (benchmarks/RESULTS.md, "Cost of a solver iteration"). Offsetting
+    each member's rows by ``member * n`` makes it a plain scatter of contiguous values. Linear,
+    so its derivatives are the plain scatter of the tangents."""
+    @jax.custom_batching.custom_vmap
+    def batched(values, index):
+        return _scatter(values, index, n)
+
+    @batched.def_vmap
+    def rule(size, in_batched, values, index):
+        if not in_batched[0]:
+            values = jnp.broadcast_to(values, (size,) + values.shape)
+        if in_batched[1]:
+            return jax.vmap(lambda v, i: _scatter(v, i, n))(values, index), True
+        offset = (index[None] + n * jnp.arange(size, dtype=index.dtype)[:, None]).reshape(-1)
+        flat = _scatter(values.reshape((-1,) + values.shape[2:]), offset, size * n)
+        return flat.reshape((size, n) + values.shape[2:]), True
+
+    @jax.custom_jvp
+    def scatter(values, index):
+        return batched(values, index)
+
+    @scatter.defjvp
+    def jvp(primals, tangents):
+        values, index = primals
+        return scatter(values, index), _scatter(tangents[0], index, n)
+
+    return scatter
+
+
 def scatter_add(values, index, n: int):
     """Reduction from interactions to cells: ``out[c]`` = the sum of ``values[i]`` with
     ``index[i] == c``; ``values [m, ...]`` -> ``[n, ...]``."""
-    return jnp.zeros((n,) + values.shape[1:], values.dtype).at[index].add(values)
+    return _member_scatter(n)(values, index)
