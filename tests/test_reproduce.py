@@ -106,9 +106,10 @@ def test_bad_study_arguments_are_refused(kwargs, match):
         run_study(log=lambda *_: None, **kwargs)
 
 
-def test_the_committed_study_redraws_its_committed_verdicts(tmp_path):
-    # Fast: no run, the claims and the report from the saved study of docs/reproduction/.
-    committed = pathlib.Path(__file__).parent.parent / "docs" / "reproduction"
+@pytest.mark.parametrize("folder, passes", [(".", 7), ("N1000", 7)])
+def test_the_committed_study_redraws_its_committed_verdicts(tmp_path, folder, passes):
+    # Fast: no run, the claims and the report from the saved studies of docs/reproduction/.
+    committed = pathlib.Path(__file__).parent.parent / "docs" / "reproduction" / folder
     assert main(["reproduce", "--study", str(committed / "study.npz"), "--out", str(tmp_path)]) == 0
 
     def verdicts(path):
@@ -116,7 +117,7 @@ def test_the_committed_study_redraws_its_committed_verdicts(tmp_path):
 
     assert len(verdicts(tmp_path / "report.md")) == 13
     assert verdicts(tmp_path / "report.md") == verdicts(committed / "report.md")
-    assert [verdict for *_, verdict in evaluate_claims(Study.load(committed / "study.npz"))].count("pass") == 7
+    assert [verdict for *_, verdict in evaluate_claims(Study.load(committed / "study.npz"))].count("pass") == passes
 
 
 @pytest.mark.slow
