@@ -227,21 +227,36 @@ def _append(path, row):
             f.write(json.dumps(row) + "\n")
 
 
-def batch_table(args):
-    print("| N | case | dtype | method | contact points | batch | ns per member, point and iteration: single / "
-          "batched | batched over single | batched loop body: ops (copies) | bytes written per member and point |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+def _table(args, columns, measure_row, cells, extras=(None,)):
+    """Print a table: a row per size, case, dtype, method (and extra), ``measure_row(tess, case,
+    dtype, method, extra)`` giving the row and ``cells(row)`` its columns after the first five."""
+    head = ["N", "case", "dtype", "method", "contact points"] + columns
+    print("| " + " | ".join(head) + " |")
+    print("|" + "---|" * len(head))
     for n in args.sizes:
         tess = jc.tessellate_cylinder(n, seed=args.seed)
-        for case, dtype, method, batch in itertools.product(args.cases, args.dtypes, args.methods, args.batch):
-            row = measure_batch(tess, case, dtype, method, args.iterations, batch, args.profile)
-            print(f"| {n} | {case} | {dtype} | {method} | {row['contact_points']} | {batch} | "
-                  f"{row['single_ns_per_member_point_iteration']:.1f} / {row['batch_ns_per_member_point_iteration']:.1f} | "
-                  f"{row['batch_over_single']:.2f} | {row['body_ops']} ({row['body_copies']}) | "
-                  f"{row['bytes_written_per_member_point']:.0f} |", flush=True)
+        for case, dtype, method, extra in itertools.product(args.cases, args.dtypes, args.methods, extras):
+            row = measure_row(tess, case, dtype, method, extra)
+            print(f"| {n} | {case} | {dtype} | {method} | {row['contact_points']} | {cells(row)} |", flush=True)
             if args.profile:
                 print("    costliest: " + ", ".join(f"{name} {ns:.2f} ns" for name, ns in row["costliest"]))
             _append(args.json, row)
+
+
+def _step_cells(row):
+    ref = (f"{row['reference_ns_per_point_iteration']:.1f} ({row['reference_difference']:.0e})"
+           if "reference_difference" in row else "")
+    return (f"{row['ms_per_iteration']:.3f} | {row['ns_per_point_iteration']:.1f} / "
+            f"{row.get('solve_ns_per_point_iteration', float('nan')):.1f} | "
+            f"{row['body_ops']} ({row['body_fusions']}, {row['body_copies']}) | "
+            f"{row['bytes_written_per_point']:.0f} | {row['s_per_step']:.3f} "
+            f"({row['iterations_per_step']}) | {100 * row['outside_solve']:.0f} % | {ref}")
+
+
+def _batch_cells(row):
+    return (f"{row['batch']} | {row['single_ns_per_member_point_iteration']:.1f} / "
+            f"{row['batch_ns_per_member_point_iteration']:.1f} | {row['batch_over_single']:.2f} | "
+            f"{row['body_ops']} ({row['body_copies']}) | {row['bytes_written_per_member_point']:.0f}")
 
 
 def main():
@@ -262,30 +277,15 @@ def main():
     if args.batch:
         if pose is None:
             raise SystemExit("--batch needs dynamics.step.pose (the tree times whole steps only)")
-        batch_table(args)
+        _table(args, ["batch", "ns per member, point and iteration: single / batched", "batched over single",
+                      "batched loop body: ops (copies)", "bytes written per member and point"],
+               lambda t, c, d, m, b: measure_batch(t, c, d, m, args.iterations, b, args.profile), _batch_cells,
+               extras=args.batch)
         return
-    print("| N | case | dtype | method | contact points | ms per iteration | ns per point and iteration "
-          "(in a step / the solve alone) "
-          "| loop-body ops (fusions, copies) | bytes written per point and iteration | s per step "
-          "(iterations) | outside the solve | fused reference ns (difference) |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
-    for n in args.sizes:
-        tess = jc.tessellate_cylinder(n, seed=args.seed)
-        for case in args.cases:
-            for dtype in args.dtypes:
-                for method in args.methods:
-                    row = measure(tess, case, dtype, method, args.iterations, args.profile, args.reference)
-                    ref = (f"{row['reference_ns_per_point_iteration']:.1f} ({row['reference_difference']:.0e})"
-                           if "reference_difference" in row else "")
-                    print(f"| {n} | {case} | {dtype} | {method} | {row['contact_points']} | "
-                          f"{row['ms_per_iteration']:.3f} | {row['ns_per_point_iteration']:.1f} / "
-                          f"{row.get('solve_ns_per_point_iteration', float('nan')):.1f} | "
-                          f"{row['body_ops']} ({row['body_fusions']}, {row['body_copies']}) | "
-                          f"{row['bytes_written_per_point']:.0f} | {row['s_per_step']:.3f} "
-                          f"({row['iterations_per_step']}) | {100 * row['outside_solve']:.0f} % | {ref} |", flush=True)
-                    if args.profile:
-                        print("    costliest: " + ", ".join(f"{name} {ns:.2f} ns" for name, ns in row["costliest"]))
-                    _append(args.json, row)
+    _table(args, ["ms per iteration", "ns per point and iteration (in a step / the solve alone)",
+                  "loop-body ops (fusions, copies)", "bytes written per point and iteration",
+                  "s per step (iterations)", "outside the solve", "fused reference ns (difference)"],
+           lambda t, c, d, m, _: measure(t, c, d, m, args.iterations, args.profile, args.reference), _step_cells)
 
 
 if __name__ == "__main__":
