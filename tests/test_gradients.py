@@ -203,8 +203,9 @@ def test_bad_requests_are_refused(grain):
     with pytest.raises(ValueError, match="member 1 .*compiles another step"):
         jc.ensemble_fmax_and_grad([jc.Member(grain, scene), jc.Member(grain, jc.Scene.diametral("B", **SMOOTH))],
                                   n_records=2)
-    with pytest.warns(UserWarning, match="rigid contacts"):
-        jc.fmax_and_grad(grain, jc.Scene.diametral("A", bond_breakage="smooth"), n_records=2)
+    # The warning comes before any work: a bad temperature then stops the call before a run.
+    with pytest.warns(UserWarning, match="rigid contacts"), pytest.raises(ValueError, match="temperature"):
+        jc.fmax_and_grad(grain, jc.Scene.diametral("A", bond_breakage="smooth"), temperature=-1.0, n_records=2)
     with pytest.raises(ValueError, match="solver derivative must be one of .*got 'adjoint'"):
         jc.Solver(derivative="adjoint")
     with pytest.raises(ValueError, match="bond_breakage must be one of"):

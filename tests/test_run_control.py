@@ -42,17 +42,19 @@ def test_a_forced_unstable_step_stops_when_it_creates_kinetic_energy(tess):
     stops it at the first record whose kinetic energy exceeds ENERGY_GROWTH x the walls' work,
     and a forced step that stays stable (implicit dashpots, case B) runs to its end."""
     from jaxcrush.dynamics.scan import ENERGY_GROWTH
+    from jaxcrush.model.prepare import host_model
 
     scene = jc.Scene.diametral("A", bond_damping="explicit")
-    limit = jc.simulate(tess, scene, max_steps=1, progress=False).dt_limit
+    limit = host_model(tess, scene)[2]["dt_limit"]
     with pytest.warns(UserWarning, match="stability limit"):
         res = jc.simulate(tess, scene, dt=3 * limit, force_dt=True, max_displacement=2e-3, progress=False)
     assert res.status.startswith("diverged: kinetic energy ") and "above the stability limit" in res.status
     ratio = res.kinetic_energy / np.abs(res.work)
     assert ratio[-1] > ENERGY_GROWTH and np.all(ratio[:-1] <= ENERGY_GROWTH)
     assert int(res.status.split(" by step ")[1].split()[0]) == res.steps
-    stable = jc.Scene.diametral("B", bond_damping="implicit")
-    limit = jc.simulate(tess, stable, max_steps=1, progress=False).dt_limit
+    # The bonds' stability is the question, not the contact solve's accuracy: few iterations.
+    stable = jc.Scene.diametral("B", bond_damping="implicit", solver=jc.Solver(max_iter=100))
+    limit = host_model(tess, stable)[2]["dt_limit"]
     with pytest.warns(UserWarning, match="stability limit"):
         res = jc.simulate(tess, stable, dt=3 * limit, force_dt=True, max_displacement=1e-3, progress=False)
     assert not res.status.startswith("diverged")
