@@ -49,11 +49,13 @@ from error_vs_runtime import SCENES, make_scene
 
 
 def parse_setting(text: str) -> jc.Solver:
-    """``"METHOD K [cold]"``, e.g. ``"apgd 500"``, ``"jacobi 1000 cold"``."""
+    """``"METHOD K [cold] [global]"``, e.g. ``"apgd 500"``, ``"jacobi 1000 cold"``, ``"apgd 3000
+    global"`` (``Solver.restart``)."""
     words = text.split()
-    if len(words) not in (2, 3) or (len(words) == 3 and words[2] != "cold"):
-        raise SystemExit(f"setting {text!r}: expected 'METHOD ITERATIONS [cold]'")
-    return jc.Solver(method=words[0], max_iter=int(words[1]), warm_start=len(words) == 2)
+    if len(words) < 2 or not set(words[2:]) <= {"cold", "global"} or len(set(words[2:])) < len(words[2:]):
+        raise SystemExit(f"setting {text!r}: expected 'METHOD ITERATIONS [cold] [global]'")
+    return jc.Solver(method=words[0], max_iter=int(words[1]), warm_start="cold" not in words,
+                     **({"restart": "global"} if "global" in words else {}))
 
 
 def snapshot(tess, scene, at):

@@ -17,6 +17,7 @@ __all__ = ["Wall", "Solver", "Scene", "default_bond_forces", "default_bond_dampi
 _CASES = ("A", "B")
 _METHODS = ("jacobi", "apgd", "chebyshev")
 _DERIVATIVES = ("unrolled", "implicit")
+_RESTARTS = ("point", "global")
 _DTYPES = ("float32", "float64")
 _GAP_UNITS = ("d", "zeta0")
 _POINTS = (1, 3, 4, 0)
@@ -93,6 +94,12 @@ class Solver:
             to 1 overshoots (the projection keeps the iterates feasible).
         delay: ``"chebyshev"`` only: plain Jacobi iterations before the acceleration starts
             (the active set settles first).
+        restart: ``"apgd"`` only: where the momentum is dropped when a step turns against
+            the last move, ``"point"`` (default: each contact point on its own, no reduction
+            per iteration) or ``"global"`` (O'Donoghue and Candes' gradient restart on the
+            whole impulse vector: one reduction per iteration; in case B it converges a step
+            several times faster at high iteration counts: benchmarks/RESULTS.md, "One step
+            from a snapshot").
         derivative: how derivatives (``fmax_and_grad``) pass through the solve:
             ``"unrolled"`` (default) differentiates every iteration, exact for the iterations
             as run; ``"implicit"`` solves the linearised contact problem at the last iterate
@@ -110,12 +117,15 @@ class Solver:
     spectral_radius: float = 0.9999
     delay: int = 5
     derivative: str = "unrolled"
+    restart: str = "point"
 
     def __post_init__(self):
         if self.method not in _METHODS:
             raise ValueError(f"solver method must be one of {_METHODS}, got {self.method!r}")
         if self.derivative not in _DERIVATIVES:
             raise ValueError(f"solver derivative must be one of {_DERIVATIVES}, got {self.derivative!r}")
+        if self.restart not in _RESTARTS:
+            raise ValueError(f"solver restart must be one of {_RESTARTS}, got {self.restart!r}")
         if self.relaxation is None:
             object.__setattr__(self, "relaxation", 1.9 if self.method == "jacobi" else 1.0)
         check_integer("solver max_iter", self.max_iter, 1)

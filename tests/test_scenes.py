@@ -32,6 +32,7 @@ def test_three_contact_walls_touch_the_prism_with_normals_at_the_axis(alpha):
     (lambda: jc.Scene.four_contacts(gap=-1e-3), "gap must be a finite number >= 0"),
     (lambda: jc.Scene.three_contacts(0.5, case="C"), "case must be one of"),
     (lambda: jc.Solver(method="gauss-seidel"), r"solver method must be one of \('jacobi', 'apgd', 'chebyshev'\)"),
+    (lambda: jc.Solver(restart="everywhere"), r"solver restart must be one of \('point', 'global'\), got 'everywhere'"),
     (lambda: jc.Solver(method="chebyshev", spectral_radius=1.0), r"spectral_radius must lie in \(0, 1\), got 1.0"),
     (lambda: jc.Solver(method="chebyshev", delay=-1), "delay must be an integer >= 0, got -1"),
     (lambda: jc.Solver(relaxation=2.5), r"relaxation must lie in \(0, 2\), got 2.5"),

@@ -105,9 +105,11 @@ def _cone(x, mu):
     return out
 
 
-def reference_solve(scene, model, params, posed, method, iterations):
-    """The impulses after ``iterations`` of ``method`` ("jacobi" or "apgd") from the warm
-    start, computed on the dense operators (the "gap" contact law)."""
+def reference_solve(scene, model, params, posed, method, iterations, restart="point", restarts=None):
+    """The impulses after ``iterations`` of ``method`` ("jacobi" or "apgd", with its
+    ``restart`` "point" or "global") from the warm start, computed on the dense operators
+    (the "gap" contact law); the iterations at which a global restart happened are appended
+    to ``restarts``."""
     contacts = posed.contacts
     groups = _rows(model, contacts)
     minv = _inverse_mass(model, posed.inv_inertia)
@@ -156,29 +158,44 @@ def reference_solve(scene, model, params, posed, method, iterations):
             p = jacobi_map(p)
         return p
     p, y, t = start, start, 1.0
-    for _ in range(iterations):
+    for it in range(iterations):
         new = jacobi_map(y)
         t_next = 0.5 * (1.0 + np.sqrt(1.0 + 4.0 * t * t))
         beta = (t - 1.0) / t_next
-        turn = [np.sum((yy - nn) * (nn - pp), axis=0) > 0 for nn, pp, yy in zip(new, p, y)]
-        y = [nn + np.where(tt, 0.0, beta) * (nn - pp) for nn, pp, tt in zip(new, p, turn)]
+        if restart == "global":
+            if sum(np.sum((yy - nn) * (nn - pp)) for nn, pp, yy in zip(new, p, y)) > 0:
+                beta, t_next = 0.0, 1.0
+                if restarts is not None:
+                    restarts.append(it)
+            y = [nn + beta * (nn - pp) for nn, pp in zip(new, p)]
+        else:
+            turn = [np.sum((yy - nn) * (nn - pp), axis=0) > 0 for nn, pp, yy in zip(new, p, y)]
+            y = [nn + np.where(tt, 0.0, beta) * (nn - pp) for nn, pp, tt in zip(new, p, turn)]
         p, t = new, t_next
     return p
 
 
-@pytest.mark.parametrize("case, method, changes", [
-    ("B", "apgd", {}),
-    ("B", "jacobi", {}),
-    ("A", "apgd", {}),  # implicit dashpots: the bond rows of the same solve
-    ("A", "jacobi", {"bond_damping": "explicit"}),
-    ("B", "apgd", {"contact_stiffness": 5.0}),
+@pytest.mark.parametrize("case, method, changes, restart", [
+    ("B", "apgd", {}, "point"),
+    ("B", "jacobi", {}, "point"),
+    ("A", "apgd", {}, "point"),  # implicit dashpots: the bond rows of the same solve
+    ("A", "jacobi", {"bond_damping": "explicit"}, "point"),
+    ("B", "apgd", {"contact_stiffness": 5.0}, "point"),
+    # Restarts of the whole vector come late (the first at iteration 383 here; none in 1500
+    # iterations of the rigid problem at this size): compared over 400 iterations.
+    ("B", "apgd", {"contact_stiffness": 5.0}, "global"),
 ])
-def test_solver_iterates_match_the_dense_reference(case, method, changes):
+def test_solver_iterates_match_the_dense_reference(case, method, changes, restart):
     scene, model, params, posed = _posed(case, **changes)
-    scene = scene.replace(solver=dataclasses.replace(scene.solver, method=method, max_iter=ITERATIONS, tol=0.0))
+    iterations = 400 if restart == "global" else ITERATIONS
+    scene = scene.replace(solver=dataclasses.replace(scene.solver, method=method, max_iter=iterations, tol=0.0,
+                                                     restart=restart))
     solve = jax.jit(lambda *a: solve_contacts(*a[:3], scene, *a[3:], model.dt)[0])
     got = solve(model, posed.contacts, params, posed.v_free, posed.w_free, posed.inv_inertia, posed.start)
-    want = reference_solve(scene, model, params, posed, method, ITERATIONS)
+    restarts = []
+    want = reference_solve(scene, model, params, posed, method, iterations, restart, restarts)
+    if restart == "global":
+        assert restarts, "no global restart in the iterations compared: the test sees nothing"
     assert float(np.abs(np.asarray(got[1])).max()) > 0, "no wall contact carries load: the test sees nothing"
     for j, (g, w) in enumerate(zip(got, want)):
         g = np.asarray(g).reshape(w.shape)

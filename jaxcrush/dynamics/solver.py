@@ -153,17 +153,23 @@ def _method(scene, data, apply, start, primal=True):
         return advance, {"p": start, "last": start, "k": jnp.zeros((), jnp.int32), "omega": one}
 
     # Nesterov-accelerated projected gradient with gradient restart (O'Donoghue and
-    # Candes): the step from the extrapolated point y, momentum dropped wherever the step
-    # turns against the last move. The restart test is per point: a global one needs a
-    # reduction per iteration, which on XLA:CPU costs as much as the iteration itself.
+    # Candes): the step from the extrapolated point y, momentum dropped where the step turns
+    # against the last move: per point (``Solver.restart = "point"``, no reduction per
+    # iteration, which on XLA:CPU can cost as much as the iteration itself) or, "global",
+    # everywhere at once with the momentum's sequence t started again.
+    global_restart = solver.restart == "global" and primal
+
     def advance(state):
         t = state["t"]
         new = apply(state["y"])
         t_next = 0.5 * (1.0 + jnp.sqrt(1.0 + 4.0 * t * t))
         beta = (t - 1.0) / t_next
+        if global_restart:
+            turn = sum(jnp.sum((y - n) * (n - p)) for n, p, y in zip(new, state["p"], state["y"])) > 0
+            beta, t_next = jnp.where(turn, 0.0, beta), jnp.where(turn, 1.0, t_next)
 
         def extrapolate(n, p, y):
-            if not primal:
+            if not primal or global_restart:
                 return n + beta * (n - p)
             turn = vec.sum_axis((y - n) * (n - p), axis=0) > 0
             return n + jnp.where(turn, 0.0, beta) * (n - p)
