@@ -71,6 +71,8 @@ VARIANTS = {
     "implicit dashpots K=300": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=300)}, {}),
     "implicit dashpots K=500": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=500)}, {}),
     "implicit dashpots K=1000": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=1000)}, {}),
+    "implicit dashpots K=500 global": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=500, restart="global")},
+                                       {}),
     "implicit dashpots K=500 dt/2": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=500)},
                                      {"dt_safety": DT_SAFETY / 2}),
     "implicit dashpots K=500 dt/4": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=500)},
