@@ -116,7 +116,7 @@ class PosedRows:
         imp = tuple(rng.normal(size=x.shape[:-1]) for x in jac)
         masks = (c.face_mask, c.wall_mask) + ((c.dashpots.mask,) if c.dashpots is not None else ())
         cells = np.asarray(impulses_to_cells(model, c, tuple(jnp.asarray(x) for x in imp))).ravel()
-        mine = sum(np.tensordot(np.asarray(jm) * 1.0, i * np.asarray(mk), axes=(tuple(range(i.ndim)), tuple(range(i.ndim))))
+        mine = sum(np.tensordot(np.asarray(jm), i * np.asarray(mk), axes=(tuple(range(i.ndim)), tuple(range(i.ndim))))
                    for jm, i, mk in zip(jac, imp, masks))
         err = np.abs(cells - mine).max() / np.abs(cells).max()
         if err > 1e-12:
