@@ -14,8 +14,9 @@ and a killed run loses only the member in progress (members already in ``--json`
 variant: the mean over seeds of the relative Fmax and delta_crit differences with their
 standard error, the largest one, the mean curve L2 difference up to 2 delta_crit, steps and
 wall time per run, and, as the yardsticks, the reference's replicate scatter (standard deviation
-over seeds) and the round-off scatter (the variants named "... V x (1 + 1e-12)": the same
-setting with the wall speed perturbed in the 12th digit, which changes nothing physical).
+over seeds) and the round-off scatter (any variant as "NAME V x (1 + 1e-12)": the same
+setting with the wall speed perturbed in the 12th digit, which changes nothing physical;
+"NAME V x 2" runs it at twice the paper's wall speed: is the loading quasi-static?).
 """
 
 from __future__ import annotations
@@ -32,8 +33,31 @@ from _machine import describe_machine
 from error_vs_runtime import SCENES, VARIANTS, broken_by_peak, make_scene
 
 
+PERTURBED = " V x (1 + 1e-12)"  # the suffix of a variant's round-off twin
+
+
+def setting(name, case):
+    """``(scene overrides, simulate kwargs)`` of a variant: a name of ``error_vs_runtime.VARIANTS``,
+    optionally followed by ``" V x F"``: the same setting with the wall speed times F (a number,
+    or ``(1 + 1e-12)``: the round-off twin, whose difference is round-off amplified, nothing
+    physical)."""
+    base, _, factor = name.partition(" V x ")
+    if base not in VARIANTS:
+        raise SystemExit(f"unknown variant {base!r}; choose from {sorted(VARIANTS)}, optionally + ' V x F'")
+    overrides, kwargs = VARIANTS[base]
+    if not factor:
+        return overrides, kwargs
+    try:
+        f = 1 + 1e-12 if factor == "(1 + 1e-12)" else float(factor)
+    except ValueError:
+        raise SystemExit(f"variant {name!r}: the wall-speed factor must be a number or (1 + 1e-12)") from None
+    if not f > 0:
+        raise SystemExit(f"variant {name!r}: the wall-speed factor must be > 0, got {f}")
+    return overrides, {**kwargs, "params": jc.Params.for_case(case, velocity=jc.Params.velocity * f)}
+
+
 def member(tess, alpha, case, name, max_displacement):
-    overrides, kwargs = VARIANTS[name]
+    overrides, kwargs = setting(name, case)
     res = jc.simulate(tess, make_scene(alpha, case, **overrides), max_displacement=max_displacement,
                       stop_after_peak=0.5, progress=False, **kwargs)
     return dict(variant=name, fmax=res.fmax, delta_crit=res.delta_crit, steps=res.steps, dt=res.dt,
@@ -77,12 +101,9 @@ def paired(run, ref) -> dict:
                 broken=len(a ^ b) / max(len(a | b), 1))
 
 
-PERTURBED = " V x (1 + 1e-12)"  # the suffix of the round-off twins in VARIANTS
-
-
 def iterations(row) -> int:
     """The contact-solver iterations per step of a logged member's variant."""
-    overrides, _ = VARIANTS[row["variant"]]
+    overrides, _ = setting(row["variant"], row["case"])
     return make_scene(SCENES[row["scene"]], row["case"], **overrides).solver.max_iter
 
 
@@ -159,7 +180,9 @@ def main():
     ap.add_argument("--scene", default="alpha60", choices=list(SCENES))
     ap.add_argument("--case", default="B", choices=["A", "B"])
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
-    ap.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=["apgd K=1000"])
+    ap.add_argument("--variants", nargs="+", default=["apgd K=1000"], metavar="VARIANT",
+                    help="names of error_vs_runtime.VARIANTS, each optionally + ' V x F' (the wall speed "
+                         "times F; '" + PERTURBED.strip() + "': the round-off twin)")
     ap.add_argument("--max-displacement", type=float, default=6e-3,
                     help="stop here at the latest (d); runs also stop at 50 %% of Fmax after the peak")
     ap.add_argument("--json", help="the log: one JSON line per member, appended; members in it are skipped")
@@ -172,6 +195,8 @@ def main():
     elif not args.json:
         raise SystemExit("--json LOG is needed to run members (or --tables-from LOG to tabulate)")
     else:
+        for name in args.variants:
+            setting(name, args.case)  # an unknown name stops here, before any run
         run_members(args)
 
 
