@@ -39,9 +39,12 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
+import scipy.sparse as sp
 
 import jaxcrush as jc
 from jaxcrush.dynamics.solver import solve_contacts
+from jaxcrush.model import stability
+from jaxcrush.model.prepare import host_model
 from jaxcrush.dynamics.step import pose
 
 from _machine import describe_machine
@@ -49,13 +52,17 @@ from error_vs_runtime import SCENES, make_scene
 
 
 def parse_setting(text: str) -> jc.Solver:
-    """``"METHOD K [cold] [global]"``, e.g. ``"apgd 500"``, ``"jacobi 1000 cold"``, ``"apgd 3000
-    global"`` (``Solver.restart``)."""
+    """``"METHOD K [cold] [global] [relaxation=R]"``, e.g. ``"apgd 500"``, ``"jacobi 1000 cold"``,
+    ``"apgd 3000 global"`` (``Solver.restart``), ``"apgd 1000 relaxation=1.9"``."""
     words = text.split()
-    if len(words) < 2 or not set(words[2:]) <= {"cold", "global"} or len(set(words[2:])) < len(words[2:]):
-        raise SystemExit(f"setting {text!r}: expected 'METHOD ITERATIONS [cold] [global]'")
-    return jc.Solver(method=words[0], max_iter=int(words[1]), warm_start="cold" not in words,
-                     **({"restart": "global"} if "global" in words else {}))
+    flags = [w for w in words[2:] if not w.startswith("relaxation=")]
+    relax = [w.partition("=")[2] for w in words[2:] if w.startswith("relaxation=")]
+    if len(words) < 2 or not set(flags) <= {"cold", "global"} or len(set(flags)) < len(flags) or len(relax) > 1:
+        raise SystemExit(f"setting {text!r}: expected 'METHOD ITERATIONS [cold] [global] [relaxation=R]'")
+    extra = {"restart": "global"} if "global" in flags else {}
+    if relax:
+        extra["relaxation"] = float(relax[0])
+    return jc.Solver(method=words[0], max_iter=int(words[1]), warm_start="cold" not in flags, **extra)
 
 
 def snapshot(tess, scene, at):
@@ -106,6 +113,29 @@ def errors(out, ref, wall_normal, loading) -> dict:
                 faces=rel(np.asarray(imp[0]), np.asarray(imp_r[0])), residual=float(res))
 
 
+def step_consistency(model, scene) -> dict:
+    """How the solver's step relates to the frictional problem: ``lambda_max(D^-1 W)`` with D each
+    contact row's own diagonal (what sets the step, ``stability.jacobi_lambda_max`` without the
+    dashpot rows) and with the point's normal diagonal on all its rows (the D the step is used
+    with); their ratio is the consistent relaxation. Also the median tangential-to-normal
+    diagonal of the face points."""
+    rows, mult = stability._contact_rows(model, scene.cell_friction, scene.wall_friction)
+    h = rows @ stability._mass_factor(model).T
+    diag = np.asarray(h.multiply(h).sum(axis=1)).ravel() * mult
+    nf, nw = int(np.sum(model.face_mask)), int(np.sum(model.wall_mask))
+    m_f, m_w = (3 if scene.cell_friction else 1), (3 if scene.wall_friction else 1)
+    normal = np.concatenate([np.tile(diag[:nf], m_f), np.tile(diag[m_f * nf:m_f * nf + nw], m_w)])
+
+    def lam(d):
+        hs = sp.diags(1.0 / np.sqrt(d)) @ h
+        return stability._largest_eigenvalue(lambda x: hs @ (hs.T @ x), hs.shape[0])
+
+    per_row, per_point = lam(diag), lam(normal)
+    ratio = float(np.median(diag[nf:m_f * nf] / np.tile(diag[:nf], m_f - 1))) if m_f > 1 else 1.0
+    return dict(lambda_row=per_row, lambda_point=per_point, consistent_relaxation=per_row / per_point,
+                tangential_over_normal=ratio)
+
+
 def run_snapshots(args):
     machine = describe_machine().lstrip("# ")
     print(machine, flush=True)
@@ -116,6 +146,12 @@ def run_snapshots(args):
             scene = make_scene(SCENES[args.scene], args.case, bond_damping=damping,
                                contact_stiffness=None if kappa == "rigid" else float(kappa))
             loading = scene.wall_names.index(next(w.name for w in scene.walls if w.moving))
+            host, _, _ = host_model(tess, scene)
+            step = step_consistency(host, scene)
+            print(f"seed {seed}: lambda_max(D^-1 W) {step['lambda_row']:.3g} with each row's diagonal (the step), "
+                  f"{step['lambda_point']:.3g} with the points' normal one (consistent relaxation "
+                  f"{step['consistent_relaxation']:.2f}); median tangential / normal diagonal "
+                  f"{step['tangential_over_normal']:.2f}", flush=True)
             for at in args.at:
                 model, params, state, res = snapshot(tess, scene, at)
                 ref_solver = jc.Solver(max_iter=args.reference_iterations)
@@ -123,7 +159,7 @@ def run_snapshots(args):
                 head = dict(cells=args.cells, scene=args.scene, case=args.case, seed=seed, damping=damping,
                             contacts=kappa, at=at,
                             step=int(res.steps), dt=res.dt, machine=machine,
-                            reference=f"apgd {args.reference_iterations}", reference_ms=ref_ms)
+                            reference=f"apgd {args.reference_iterations}", reference_ms=ref_ms, **step)
                 print(f"seed {seed} {damping} {kappa} contacts at {at:g} d (step {res.steps}, dt {res.dt:.3g}): "
                       f"reference {ref_ms:.0f} ms", flush=True)
                 for name, solver in settings.items():

@@ -13,7 +13,10 @@ do), float64, medians of 5:
 * ``a / sqrt(b)`` (which XLA rewrites to ``a * rsqrt(b)``) against the same with the divisor a
   select, and ``sqrt`` and a division alone (ns per element);
 * three outputs sharing one square root, stacked into one array against kept apart, against
-  one output using it (ns per element).
+  one output using it (ns per element);
+* ``--batch`` members sharing one grain's rows in a gather - update - scatter round: one
+  member, the members vmapped (member axis leading) and the member axis innermost (ns per
+  member and row).
 """
 
 from __future__ import annotations
@@ -106,12 +109,50 @@ def elementwise(iterations):
         print(f"| {name} | {1e9 * looped(f, start, iterations) / b:.2f} |")
 
 
+def member_layouts(cells, iterations, batch):
+    """One gather - update - scatter round of ``batch`` members sharing the grain's rows
+    (the cell pairs of every face point and wall point, the rows' weights): vmapped (the
+    member axis leading, as ``jax.vmap`` lays it out) against written with the member axis
+    innermost (``[n, 6, B]``: each row's index and weights read once for all members)."""
+    tess = jc.tessellate_cylinder(cells, seed=0)
+    model, _, _ = prepare(tess, jc.Scene.three_contacts(np.deg2rad(60), "B"))
+    p, q = np.asarray(model.bond_cells[:, 0]), np.asarray(model.bond_cells[:, 1])
+    points = int(np.asarray(model.face_mask).shape[1])
+    index = jnp.asarray(np.concatenate([np.repeat(p, points), np.repeat(q, points), np.asarray(model.wall_cell)]))
+    n, rows = model.mass.shape[0], index.size
+    rng = np.random.default_rng(3)
+    weight = jnp.asarray(rng.random((rows, 6)) - 0.5)
+    x = jnp.asarray(rng.random((batch, n, 6)))
+
+    def single(v):  # [n, 6]
+        u = jnp.sum(v[index] * weight, axis=1)  # each row's relative speed, [rows]
+        return v + 1e-3 * jnp.zeros((n, 6)).at[index].add(jnp.tanh(u)[:, None] * weight)
+
+    def minor(v):  # [n, 6, B]
+        u = jnp.sum(v[index] * weight[:, :, None], axis=1)  # [rows, B]
+        return v + 1e-3 * jnp.zeros(v.shape).at[index].add(jnp.tanh(u)[:, None, :] * weight[:, :, None])
+
+    want = jax.vmap(single)(x)
+    error = float(jnp.max(jnp.abs(jnp.moveaxis(minor(jnp.moveaxis(x, 0, -1)), -1, 0) - want)))
+    one = looped(single, x[0], iterations)
+    major = looped(jax.vmap(single), x, iterations)
+    inner = looped(minor, jnp.moveaxis(x, 0, -1), iterations)
+    print(f"\nMembers sharing one grain: a gather - update - scatter round over {rows} rows, {batch} members"
+          f" (largest difference {error:.0e})\n")
+    print("| layout | ns per member and row |\n|---|---|")
+    for name, seconds, members in (("one member", one, 1), ("vmapped (member axis leading)", major, batch),
+                                   ("member axis innermost", inner, batch)):
+        print(f"| {name} | {1e9 * seconds / (rows * members):.2f} |")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--cells", type=int, default=500)
     ap.add_argument("--iterations", type=int, default=200)
+    ap.add_argument("--batch", type=int, default=8, help="members of the layout comparison")
     args = ap.parse_args()
     print(describe_machine())
+    member_layouts(args.cells, args.iterations, args.batch)
     reductions(args.cells, args.iterations)
     elementwise(5 * args.iterations)
 

@@ -81,7 +81,12 @@ class Solver:
         relaxation: the step is ``relaxation / lambda_max(D^-1 W)`` (D the diagonal of the
             Delassus operator W, scaled by multiplicity); must lie in (0, 2) for Jacobi to
             converge on the frictionless problem, and at most 1 for APGD. Default: 1.9 for
-            Jacobi, 1.0 for APGD and Chebyshev.
+            Jacobi, 1.0 for APGD and Chebyshev. With friction a point's three rows share the
+            step of its normal row (a scalar per point keeps the fixed points of De Saxce's
+            form), while lambda_max is that of each row's own diagonal: the tangential rows
+            then step further than 1 / L where their diagonal exceeds the normal one, which
+            converges a frictional step faster than the consistent, shorter step
+            (benchmarks/RESULTS.md, "One step from a snapshot").
         warm_start: start each step from the previous step's impulses.
         method: ``"apgd"`` (default: Nesterov-accelerated projected gradient with adaptive
             restart, as in Chrono), ``"jacobi"`` (projected Jacobi) or ``"chebyshev"``

@@ -258,7 +258,7 @@ def _cmd_reproduce(args) -> int:
     # session's end) resumes where it stopped; the partial file goes once the report is written.
     partial = pathlib.Path(args.out) / PARTIAL_STUDY
     planned = Study(cells=args.cells, replicates=args.replicates, alphas=alphas, sizes=sizes, runs=[], wall_time=0.0,
-                    cases=cases, max_displacement=args.max_displacement)
+                    cases=cases, max_displacement=args.max_displacement, bond_damping=args.bond_damping)
     before = None
     if partial.exists():
         if not args.resume:
@@ -283,8 +283,9 @@ def _cmd_reproduce(args) -> int:
 
     try:
         study = run_study(args.cells, args.replicates, alphas=alphas, sizes=sizes, cases=cases,
-                          batch_size=args.batch_size, max_displacement=args.max_displacement, processes=_layout(args),
-                          previous=kept.copy(), on_summary=keep)
+                          batch_size=args.batch_size, max_displacement=args.max_displacement,
+                          bond_damping=args.bond_damping, processes=_layout(args), previous=kept.copy(),
+                          on_summary=keep)
     except KeyboardInterrupt:
         print(f"interrupted: the {len(kept)} finished runs are in {partial}; rerun the same command with --resume "
               "for the rest", file=sys.stderr)
@@ -364,6 +365,9 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--sizes", type=int, nargs="+", default=None, help="N of the size sweep (alpha = 0, case A)")
     rep.add_argument("--max-displacement", type=float, default=RunControl.max_displacement,
                      help="every run's cap on the top displacement, in d (a run also stops at 5 %% of its peak force)")
+    rep.add_argument("--bond-damping", choices=["explicit", "implicit"], default=None,
+                     help="every run's bond dashpots (default: each case's, explicit in case B); 'implicit' "
+                          "makes case B ~8x cheaper at about +1 %% on Fmax (benchmarks/RESULTS.md)")
     rep.add_argument("--out", default="reproduction", help="output directory")
     _add_layout_arguments(rep)
     rep.add_argument("--batch-size", type=int, default=None,

@@ -100,6 +100,7 @@ def test_size_sweep_takes_the_study_N_from_the_alpha_sweep(study):
     (dict(cells=40, replicates=1, cases=("A", "C")), r"cases must be .* got \['A', 'C'\]"),
     (dict(cells=40, replicates=1, batch_size=0), "batch_size must be None or an integer >= 1, got 0"),
     (dict(cells=40, replicates=1, max_displacement=-1e-3), "max_displacement must be .*got -0.001"),
+    (dict(cells=40, replicates=1, bond_damping="semi"), r"bond_damping must be None .* got 'semi'"),
 ])
 def test_bad_study_arguments_are_refused(kwargs, match):
     with pytest.raises(ValueError, match=match):
@@ -234,9 +235,48 @@ def test_resume_refuses_a_partial_study_run_to_another_cap(tmp_path, capsys):
     assert "max_displacement must be" in capsys.readouterr().err
     with np.load(out / PARTIAL_STUDY) as data:
         meta = json.loads(str(data["meta"]))
-    del meta["max_displacement"]
+    del meta["max_displacement"], meta["bond_damping"]
     np.savez(tmp_path / "old.npz", meta=np.array(json.dumps(meta)))
-    assert Study.load(tmp_path / "old.npz").max_displacement == RunControl.max_displacement
+    old = Study.load(tmp_path / "old.npz")
+    assert old.max_displacement == RunControl.max_displacement and old.bond_damping is None
+
+
+def test_resume_refuses_a_partial_study_of_other_bond_damping(tmp_path, capsys):
+    # Fast: the dashpots decide every run, so they are part of the study's configuration.
+    out = tmp_path / "rep"
+    out.mkdir()
+    Study(cells=20, replicates=1, alphas=(0.0,), sizes=(), runs=[], wall_time=1.0, cases=("B",),
+          bond_damping="implicit").save(out / PARTIAL_STUDY)
+    assert Study.load(out / PARTIAL_STUDY).bond_damping == "implicit"
+    args = ["reproduce", "--cells", "20", "--replicates", "1", "--alphas", "0", "--cases", "B", "--out", str(out),
+            "--resume"]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "'bond_damping': 'implicit'" in err and "'bond_damping': None" in err
+    with pytest.raises(SystemExit) as refused:
+        main(args + ["--bond-damping", "semi"])
+    assert refused.value.code == 2 and "invalid choice: 'semi'" in capsys.readouterr().err
+    assert sorted(p.name for p in out.iterdir()) == [PARTIAL_STUDY]
+
+
+@pytest.mark.slow
+def test_a_study_with_implicit_dashpots_runs_them_in_every_run(tmp_path):
+    import jaxcrush as jc
+
+    study = run_study(20, 1, alphas=(0.0,), cases=("B",), log=lambda *_: None, max_displacement=2e-3,
+                      bond_damping="implicit", processes=1)
+    assert study.bond_damping == "implicit"
+    run = study.select(kind="alpha", case="B")[0]
+    tess = jc.tessellate_cylinder(20, seed=0)
+    for damping, same in (("implicit", True), ("explicit", False)):
+        alone = jc.simulate(tess, jc.Scene.diametral("B", bond_damping=damping), max_displacement=2e-3,
+                            stop_after_peak=0.05, progress=False)
+        # The same run up to round-off (an ensemble member compiles apart from a single run).
+        close = alone.wall_normal_force.shape == run.wall_normal_force.shape and np.allclose(
+            alone.wall_normal_force, run.wall_normal_force, rtol=1e-9, atol=1e-12 * run.fmax)
+        assert close == same, damping
+    path = write_report(study, tmp_path)
+    assert "bond dashpots: implicit in every run." in path.read_text()
 
 
 def test_reanalysis_recomputes_the_crack_measures_from_the_break_records():

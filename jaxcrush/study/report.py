@@ -147,7 +147,8 @@ def write_report(study, out) -> pathlib.Path:
         f"{' '.join(sorted({r.case for r in study.runs if r.kind == 'alpha'}))}, alphas "
         f"{np.round(np.degrees(study.alphas), 1).tolist()} deg, sizes {list(study.sizes)}; each run stops at 5 % "
         f"of its peak force or at {study.max_displacement:g} d of top displacement; {len(study.runs)} runs in "
-        f"{study.wall_time:.0f} s.",
+        f"{study.wall_time:.0f} s; bond dashpots: "
+        + (f"{study.bond_damping} in every run." if study.bond_damping else "each case's default."),
         f"Command: `{study.command}`" if study.command else "", "",
         "| # | claim of the paper | evidence | verdict | pictures of the runs judged |", "|---|---|---|---|---|",
     ]
