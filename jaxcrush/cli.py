@@ -367,7 +367,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="every run's cap on the top displacement, in d (a run also stops at 5 %% of its peak force)")
     rep.add_argument("--bond-damping", choices=["explicit", "implicit"], default=None,
                      help="every run's bond dashpots (default: each case's, explicit in case B); 'implicit' "
-                          "makes case B ~8x cheaper at about +1 %% on Fmax (benchmarks/RESULTS.md)")
+                          "runs case B in far fewer steps (its cost and accuracy: benchmarks/RESULTS.md)")
     rep.add_argument("--out", default="reproduction", help="output directory")
     _add_layout_arguments(rep)
     rep.add_argument("--batch-size", type=int, default=None,
