@@ -130,7 +130,7 @@ def step_consistency(model, scene) -> dict:
         hs = sp.diags(1.0 / np.sqrt(d)) @ h
         return stability._largest_eigenvalue(lambda x: hs @ (hs.T @ x), hs.shape[0])
 
-    per_row, per_point = lam(diag), lam(normal)
+    per_row, per_point = stability.jacobi_lambda_max(model, scene.cell_friction, scene.wall_friction), lam(normal)
     ratio = float(np.median(diag[nf:m_f * nf] / np.tile(diag[:nf], m_f - 1))) if m_f > 1 else 1.0
     return dict(lambda_row=per_row, lambda_point=per_point, consistent_relaxation=per_row / per_point,
                 tangential_over_normal=ratio)
