@@ -5,9 +5,13 @@ study's cap and at the end of the longer run.
 
     PYTHONPATH=. python benchmarks/run_length.py --scene alpha --alpha 60 --seed 2 --cap 1.2e-2
     PYTHONPATH=. python benchmarks/run_length.py --scene four --shift 1 --zeta0 0.000908 --seed 1 --cap 1.2e-2
+    PYTHONPATH=. python benchmarks/run_length.py --case B --bond-damping implicit --alpha 0 --picture /tmp/b.png
 
 (``--zeta0``: the unshifted four-contact run's delta_crit for that seed, from the study's
-runs table).
+runs table). It also prints, at the study's cap and at the end, how many parts above 10 % of
+the mass the grain has if ligaments of up to each of several fractions of the section d x h
+count as cut (the study's rule cuts at ``fragments.LIGAMENT``): how strongly the pieces are
+still joined; ``--picture`` draws the run as the study's scene pictures do.
 """
 
 from __future__ import annotations
@@ -22,7 +26,9 @@ import numpy as np
 jax.config.update("jax_enable_x64", True)
 
 import jaxcrush as jc  # noqa: E402
+from jaxcrush.grain.fragments import LIGAMENT  # noqa: E402
 from jaxcrush.study.analysis import broken_before, classify_pattern  # noqa: E402
+from jaxcrush.study.pictures import draw_scene  # noqa: E402
 from jaxcrush.study.study import summarise  # noqa: E402
 
 from _machine import describe_machine  # noqa: E402
@@ -38,6 +44,10 @@ def main():
     ap.add_argument("--zeta0", type=float, default=None, help="four-contact scenes: zeta0 (d)")
     ap.add_argument("--study-cap", type=float, default=6e-3, help="the study's displacement cap (d)")
     ap.add_argument("--cap", type=float, default=1.2e-2, help="this run's displacement cap (d)")
+    ap.add_argument("--case", choices=["A", "B"], default="A")
+    ap.add_argument("--bond-damping", choices=["explicit", "implicit"], default=None,
+                    help="Scene.bond_damping (default: the case's)")
+    ap.add_argument("--picture", default=None, help="PNG path: the run drawn as a study scene picture")
     args = ap.parse_args()
     describe_machine()
     tess = jc.tessellate_cylinder(args.cells, seed=args.seed)
@@ -45,13 +55,15 @@ def main():
         if args.zeta0 is None:
             ap.error("--scene four needs --zeta0")
         alpha, shift = math.pi / 4, args.shift
-        scene = jc.Scene.four_contacts(alpha, "A", gap=shift, gap_unit="zeta0").with_zeta0(args.zeta0)
+        scene = jc.Scene.four_contacts(alpha, args.case, gap=shift, gap_unit="zeta0").with_zeta0(args.zeta0)
     else:
         alpha, shift = math.radians(args.alpha), 0.0
-        scene = jc.Scene.three_contacts(alpha, "A") if alpha else jc.Scene.diametral("A")
+        scene = jc.Scene.three_contacts(alpha, args.case) if alpha else jc.Scene.diametral(args.case)
+    if args.bond_damping is not None:
+        scene = scene.replace(bond_damping=args.bond_damping, solver=jc.default_solver(args.case, args.bond_damping))
     t0 = time.perf_counter()
     res = jc.simulate(tess, scene, stop_after_peak=0.05, max_displacement=args.cap, progress=False)
-    s = summarise(tess, res, args.scene, "A", alpha, args.seed, shift)
+    s = summarise(tess, res, args.scene, args.case, alpha, args.seed, shift)
     pattern_alpha = None if (args.scene == "alpha" and alpha == 0) else alpha
     at_cap = int(np.searchsorted(res.top_displacement, args.study_cap))
     study_end = broken_before(res.bond_break_step, (at_cap + 1) * res.record_every)
@@ -61,6 +73,14 @@ def main():
           f"({s.percolation / s.delta_crit:.2f} delta_crit); broken {int(np.sum(res.bond_break_step >= 0))}")
     print(f"pattern at the study's cap ({args.study_cap:g} d): "
           f"{classify_pattern(tess, study_end, pattern_alpha)}; at the end: {s.pattern}")
+    ligaments = (0.0, LIGAMENT, 0.2, 0.3, 0.5)
+    for moment, broken in ((f"the study's cap", study_end), ("the end", res.bond_break_step >= 0)):
+        counts = [jc.parts(tess, ~broken, ligament=lig).main() for lig in ligaments]
+        print(f"parts above 10 % at {moment}, ligaments cut up to " +
+              ", ".join(f"{lig:g}: {c}" for lig, c in zip(ligaments, counts)) + " of the section")
+    if args.picture:
+        draw_scene([s], args.picture)
+        print(f"picture: {args.picture}")
 
 
 if __name__ == "__main__":
