@@ -166,8 +166,9 @@ class Scene:
             ``-dt eta U+`` use the end-of-step velocities (with ``bond_forces="energy"``, the
             end-of-step stretch rates) and are solved with the contact impulses
             (unconstrained rows of the same solve), so only the springs limit dt. Default
-            (None): ``default_bond_damping``: implicit in case A, explicit in case B (the
-            measurements that chose them: benchmarks/RESULTS.md, "Error against run time").
+            (None): ``default_bond_damping``: implicit in both cases (the measurements that
+            chose it: benchmarks/RESULTS.md, "Error against run time" for case A, "Case B:
+            time step and iterations" for case B, where the explicit scheme stays available).
         bond_breakage: ``"brittle"`` (default, the paper's model: a bond breaks at once when
             a component reaches its strength) or ``"smooth"``: a damage variable D rises from
             0 to 1 over a load-to-strength ratio ``1 +- Params.break_width / 2`` (smoothstep,
@@ -345,8 +346,11 @@ def _check_case(case):
 
 # The default bond forces per case (benchmarks/RESULTS.md, "Bond forces in case A").
 _CASE_FORCES = {"A": "energy", "B": "points"}
-# The default bond damping per case (benchmarks/RESULTS.md, "Error against run time").
-_CASE_DAMPING = {"A": "implicit", "B": "explicit"}
+# The default bond damping per case (benchmarks/RESULTS.md, "Error against run time" for case
+# A; "Case B: time step and iterations" for B: on eight paired seeds at N = 500 the implicit
+# dashpots are within the round-off scatter of the explicit scheme on Fmax at 8.5x fewer
+# iteration-steps).
+_CASE_DAMPING = {"A": "implicit", "B": "implicit"}
 # APGD iterations per step of the default solver, per (case, bond damping): the one home of
 # these counts (chosen on the error-against-run-time study, benchmarks/RESULTS.md).
 DEFAULT_ITERATIONS = {("A", "implicit"): 200, ("A", "explicit"): 100, ("B", "implicit"): 500,
@@ -361,8 +365,8 @@ def default_bond_forces(case: str) -> str:
 
 
 def default_bond_damping(case: str) -> str:
-    """The case's default bond damping: implicit dashpots in case A, explicit ones (the
-    paper's scheme) in case B."""
+    """The case's default bond damping: implicit dashpots in both cases ("explicit", the
+    paper's scheme, is the faithful alternative)."""
     _check_case(case)
     return _CASE_DAMPING[case]
 

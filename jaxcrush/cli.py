@@ -366,8 +366,8 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--max-displacement", type=float, default=RunControl.max_displacement,
                      help="every run's cap on the top displacement, in d (a run also stops at 5 %% of its peak force)")
     rep.add_argument("--bond-damping", choices=["explicit", "implicit"], default=None,
-                     help="every run's bond dashpots (default: each case's, explicit in case B); 'implicit' "
-                          "runs case B in far fewer steps (its cost and accuracy: benchmarks/RESULTS.md)")
+                     help="every run's bond dashpots (default: each case's, implicit in both); 'explicit' is "
+                          "the paper's scheme, ~8x the iteration-steps in case B (benchmarks/RESULTS.md)")
     rep.add_argument("--out", default="reproduction", help="output directory")
     _add_layout_arguments(rep)
     rep.add_argument("--batch-size", type=int, default=None,

@@ -48,11 +48,11 @@ def test_impossible_scenes_are_refused(make, match):
 def test_the_default_numerics_follow_the_case():
     # Issue 4's grid (benchmarks/RESULTS.md): case A defaults to implicit dashpots (the
     # fastest setting within 1 % / 2 % of the reference there), whose solve needs more
-    # iterations than the explicit scheme's; case B's frictional network needs more again.
-    # Every way of making a scene starts from these, and a configuration's solver_* keys
-    # change only the fields they name.
-    assert jc.default_bond_damping("A") == "implicit"
-    assert jc.default_bond_damping("B") == "explicit"
+    # iterations than the explicit scheme's; case B's frictional network needs more again,
+    # and defaults to implicit dashpots too (issue 26: within the round-off scatter of the
+    # explicit scheme on Fmax over eight seeds). Every way of making a scene starts from
+    # these, and a configuration's solver_* keys change only the fields they name.
+    assert jc.default_bond_damping("A") == jc.default_bond_damping("B") == "implicit"
     # Case A's tangential springs make the "points" forces create energy: the energy form
     # there; case B keeps the paper's wording (benchmarks/RESULTS.md, "Bond forces in case A").
     assert (jc.default_bond_forces("A"), jc.default_bond_forces("B")) == ("energy", "points")

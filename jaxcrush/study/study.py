@@ -243,9 +243,9 @@ def run_study(cells: int, replicates: int, alphas: Sequence[float] = PAPER_ALPHA
     """Run the study; ``cases``: the alpha sweep's material cases; ``sizes`` adds the size
     sweep (alpha = 0, case A) at those N; ``max_displacement``: every run's cap on the top
     displacement (d; a run also stops once the force has fallen to 5 % of its peak);
-    ``bond_damping``: every scene's ``Scene.bond_damping`` (None: each case's default; "implicit"
-    runs case B in far fewer iteration-steps than its explicit default: what it costs and how
-    far it moves Fmax, benchmarks/RESULTS.md, "Case B: time step and iterations").
+    ``bond_damping``: every scene's ``Scene.bond_damping`` (None: each case's default, implicit
+    in both; "explicit", the paper's scheme, takes ~8x the iteration-steps in case B: what it
+    costs and how far it moves Fmax, benchmarks/RESULTS.md, "Case B: time step and iterations").
 
     ``previous``: runs of an interrupted study with the same configuration
     (``Study.configuration``), kept as they are and not run again (matched by ``run_key``;
