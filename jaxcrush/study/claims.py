@@ -17,6 +17,14 @@ __all__ = ["CLAIMS", "evaluate_claims", "claim_runs", "lateral_imbalance"]
 _SIX = math.pi / 6 - 1e-9
 
 
+# The paper shows its crack patterns, their percolation and damage zone (its figure "pipi": "The
+# force model used is case A (elastic)") and the lateral forces of three contacts (its figure
+# of the forces at alpha = pi/6: "elastic interactions (case A)") for case A only: claims 2, 3,
+# 6, 9 and 10 judge case-A runs; case B's patterns are shown in the report, not judged.
+def _three_contacts_a(study):
+    return [r for r in study.runs if r.kind == "alpha" and r.case == "A" and r.alpha >= _SIX]
+
+
 def _mean(values):
     values = [v for v in values if np.isfinite(v)]
     return float(np.mean(values)) if values else float("nan")
@@ -45,7 +53,7 @@ def _quasi_brittle(study):
 
 def _diametral_crack(study):
     # Pattern "diametral"; the first breaks inside (|y| < 0.4 d) and near x = 0 (|x| < 0.15 d).
-    runs = study.select(kind="alpha", alpha=0.0)
+    runs = study.select(kind="alpha", case="A", alpha=0.0)
     if not runs:
         return "no alpha = 0 run", "not run"
     patterns = [r.pattern for r in runs]
@@ -59,8 +67,8 @@ def _diametral_crack(study):
 def _peak_is_initiation(study):
     # Percolation later than the peak: between 1.1 and 3 delta_crit at alpha = 0; three
     # contacts (alpha >= pi/6): before 2 delta_crit.
-    runs = study.select(kind="alpha", alpha=0.0)
-    three = [r for r in study.runs if r.kind == "alpha" and r.alpha >= _SIX]
+    runs = study.select(kind="alpha", case="A", alpha=0.0)
+    three = _three_contacts_a(study)
     if not runs:
         return "no alpha = 0 run", "not run"
     ratio = [r.percolation / r.delta_crit for r in runs]
@@ -102,7 +110,7 @@ def _convergence(study):
 
 def _inverted_y(study):
     # alpha >= pi/6: pattern "inverted Y", first breaks in the upper half (y > 0).
-    runs = [r for r in study.runs if r.kind == "alpha" and r.alpha >= _SIX]
+    runs = _three_contacts_a(study)
     if not runs:
         return "no run at alpha >= pi/6", "not run"
     patterns = [r.pattern for r in runs]
@@ -163,9 +171,9 @@ def lateral_imbalance(wall_names, force, broken, top_displacement, first_break, 
 def _lateral_symmetry(study):
     # Before the first break the laterals carry equal forces (within 5 %); after the peak the
     # imbalance grows.
-    runs = [r for r in study.runs if r.kind == "alpha" and r.alpha > 0]
+    runs = [r for r in study.runs if r.kind == "alpha" and r.case == "A" and r.alpha > 0]
     if not runs:
-        return "no three-contact run", "not run"
+        return "no three-contact run of case A", "not run"
     pairs = [lateral_imbalance(r.wall_names, r.wall_normal_force, r.broken, r.top_displacement, r.first_break,
                                r.delta_crit) for r in runs]
     before = [b for b, _ in pairs if np.isfinite(b)]
@@ -176,7 +184,7 @@ def _lateral_symmetry(study):
 
 
 def _damage_zone(study):
-    runs = study.select(kind="alpha", alpha=0.0)
+    runs = study.select(kind="alpha", case="A", alpha=0.0)
     widths = [r.damage_width for r in runs]
     if not runs or not np.isfinite(_mean(widths)):
         return "no split alpha = 0 run", "not run"
@@ -247,24 +255,24 @@ CLAIMS = (
     (1, "Quasi-brittle: a linear part, a peak, a gentle decay; no breaks at small displacement.", _quasi_brittle,
      lambda r: r.kind == "alpha" and r.case == "A" and r.alpha == 0),
     (2, "alpha = 0: a vertical (diametral) crack, initiated inside near x = 0.", _diametral_crack,
-     lambda r: r.kind == "alpha" and r.alpha == 0),
+     lambda r: r.kind == "alpha" and r.case == "A" and r.alpha == 0),
     (3, "The force peak is crack initiation; percolation needs about twice delta_crit (three contacts: "
         "over before twice the peak displacement).", _peak_is_initiation,
-     lambda r: r.kind == "alpha" and (r.alpha == 0 or r.alpha >= _SIX)),
+     lambda r: r.kind == "alpha" and r.case == "A" and (r.alpha == 0 or r.alpha >= _SIX)),
     (4, "Case B: higher Fmax, slower post-peak decay, slower growth of broken bonds.", _case_b,
      lambda r: r.kind == "alpha" and r.alpha == 0),
     (5, "Fmax and delta_crit converge with N; the scatter shrinks.", _convergence,
      lambda r: r.kind == "size" or (r.kind == "alpha" and r.case == "A" and r.alpha == 0)),
     (6, "Three contacts: two cracks from the top contact to the lateral contacts (inverted Y), starting "
-        "in the upper part.", _inverted_y, lambda r: r.kind == "alpha" and r.alpha >= _SIX),
+        "in the upper part.", _inverted_y, lambda r: r.kind == "alpha" and r.case == "A" and r.alpha >= _SIX),
     (7, "Fmax increases with alpha for both cases; the gap between B and A grows with alpha.", _alpha_trend,
      lambda r: r.kind == "alpha"),
     (8, "delta_crit varies little with alpha; case B reduces its variation.", _delta_flat,
      lambda r: r.kind == "alpha"),
     (9, "Before the first crack the two lateral contacts carry equal forces; the symmetry breaks with "
-        "the crack.", _lateral_symmetry, lambda r: r.kind == "alpha" and r.alpha > 0),
+        "the crack.", _lateral_symmetry, lambda r: r.kind == "alpha" and r.case == "A" and r.alpha > 0),
     (10, "A damage zone about 0.3 d wide beside the main crack.", _damage_zone,
-     lambda r: r.kind == "alpha" and r.alpha == 0),
+     lambda r: r.kind == "alpha" and r.case == "A" and r.alpha == 0),
     (11, "Four contacts touching from the start: no central crack; the lateral forces exceed the bottom "
          "force.", _four_unshifted, lambda r: r.kind == "four" and r.shift == 0),
     (12, "Four contacts with the laterals shifted by zeta0: a diametral crack; the bottom force exceeds "
