@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import pathlib
+import re
 
 import numpy as np
 
@@ -56,10 +57,10 @@ def setting(name, case):
     return overrides, {**kwargs, "params": jc.Params.for_case(case, velocity=jc.Params.velocity * f)}
 
 
-def member(tess, alpha, case, name, max_displacement):
+def member(tess, alpha, case, name, max_displacement, checkpoint=None):
     overrides, kwargs = setting(name, case)
     res = jc.simulate(tess, make_scene(alpha, case, **overrides), max_displacement=max_displacement,
-                      stop_after_peak=0.5, progress=False, **kwargs)
+                      stop_after_peak=0.5, progress=False, checkpoint=checkpoint, **kwargs)
     return dict(variant=name, fmax=res.fmax, delta_crit=res.delta_crit, steps=res.steps, dt=res.dt,
                 wall_s=res.wall_time, compile_s=res.compile_time, status=res.status,
                 top_displacement=res.top_displacement.tolist(), force=res.wall_normal_force[:, 0].tolist(),
@@ -80,7 +81,11 @@ def run_members(args):
             key = (args.cells, args.scene, args.case, seed, name)
             if key in done:
                 continue
-            row = member(tess, SCENES[args.scene], args.case, name, args.max_displacement)
+            checkpoint = None
+            if args.checkpoints:
+                tag = re.sub(r"[^A-Za-z0-9.=-]+", "_", name)
+                checkpoint = pathlib.Path(args.checkpoints) / f"N{args.cells}_{args.scene}_{args.case}_seed{seed}_{tag}.h5"
+            row = member(tess, SCENES[args.scene], args.case, name, args.max_displacement, checkpoint)
             row = dict(cells=args.cells, scene=args.scene, case=args.case, seed=seed, machine=machine, **row)
             with open(log, "a") as f:
                 f.write(json.dumps(row) + "\n")
@@ -186,6 +191,9 @@ def main():
     ap.add_argument("--max-displacement", type=float, default=6e-3,
                     help="stop here at the latest (d); runs also stop at 50 %% of Fmax after the peak")
     ap.add_argument("--json", help="the log: one JSON line per member, appended; members in it are skipped")
+    ap.add_argument("--checkpoints", default=None,
+                    help="a folder: each member checkpoints its run there and resumes it if interrupted "
+                         "(a resumed member's wall_s counts its last part only)")
     ap.add_argument("--tables-from", nargs="+", help="print the tables from these logs instead of running")
     ap.add_argument("--reference", default="apgd K=1000", help="the variant the others are paired with")
     args = ap.parse_args()
