@@ -279,6 +279,25 @@ def test_a_study_with_implicit_dashpots_runs_them_in_every_run(tmp_path):
     assert "bond dashpots: implicit in every run." in path.read_text()
 
 
+def test_the_pattern_claims_judge_case_a_runs_only():
+    # Fast: no run. The paper shows its patterns, percolation, damage zone and three-contact
+    # lateral forces for case A only (docs/model.md section 5): claims 2, 3, 6, 9 and 10 give the
+    # same verdicts and evidence without the case-B runs, and are not run on case B alone;
+    # claim 4 needs both cases.
+    committed = Study.load(pathlib.Path(__file__).parent.parent / "docs" / "reproduction" / "N500_AB" / "study.npz")
+    pattern_claims = (2, 3, 6, 9, 10)
+    both = {n: (evidence, verdict) for n, _, evidence, verdict in evaluate_claims(committed)}
+    only_a = committed.replace_runs([r for r in committed.runs if r.case == "A"])
+    only_b = committed.replace_runs([r for r in committed.runs if r.case == "B"])
+    a = {n: (evidence, verdict) for n, _, evidence, verdict in evaluate_claims(only_a)}
+    b = {n: verdict for n, _, _, verdict in evaluate_claims(only_b)}
+    assert any(r.case == "B" and r.pattern == "intact" for r in committed.runs)
+    for n in pattern_claims:
+        assert a[n] == both[n], n
+        assert b[n] == "not run", n
+    assert both[4][1] != "not run" and a[4][1] == b[4] == "not run"
+
+
 def test_reanalysis_recomputes_the_crack_measures_from_the_break_records():
     # Fast: no run. A study's crack measures are derived from its break records: blanked, they
     # come back (the committed study was analysed with today's rules); runs without break

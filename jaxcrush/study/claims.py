@@ -55,7 +55,7 @@ def _diametral_crack(study):
     # Pattern "diametral"; the first breaks inside (|y| < 0.4 d) and near x = 0 (|x| < 0.15 d).
     runs = study.select(kind="alpha", case="A", alpha=0.0)
     if not runs:
-        return "no alpha = 0 run", "not run"
+        return "no case-A run at alpha = 0", "not run"
     patterns = [r.pattern for r in runs]
     inside = [np.mean((np.abs(r.first_break_xy[:, 1]) < 0.4) & (np.abs(r.first_break_xy[:, 0]) < 0.15))
               for r in runs if len(r.first_break_xy)]
@@ -70,7 +70,7 @@ def _peak_is_initiation(study):
     runs = study.select(kind="alpha", case="A", alpha=0.0)
     three = _three_contacts_a(study)
     if not runs:
-        return "no alpha = 0 run", "not run"
+        return "no case-A run at alpha = 0", "not run"
     ratio = [r.percolation / r.delta_crit for r in runs]
     ratio3 = [r.percolation / r.delta_crit for r in three]
     ok = all(np.isfinite(x) and 1.1 <= x <= 3.0 for x in ratio) and all(np.isfinite(x) and x <= 2.0 for x in ratio3)
@@ -112,7 +112,7 @@ def _inverted_y(study):
     # alpha >= pi/6: pattern "inverted Y", first breaks in the upper half (y > 0).
     runs = _three_contacts_a(study)
     if not runs:
-        return "no run at alpha >= pi/6", "not run"
+        return "no case-A run at alpha >= pi/6", "not run"
     patterns = [r.pattern for r in runs]
     upper = _mean([np.mean(r.first_break_xy[:, 1] > 0) for r in runs if len(r.first_break_xy)])
     ok = patterns.count("inverted Y") > len(patterns) / 2 and upper >= 0.5
@@ -187,7 +187,7 @@ def _damage_zone(study):
     runs = study.select(kind="alpha", case="A", alpha=0.0)
     widths = [r.damage_width for r in runs]
     if not runs or not np.isfinite(_mean(widths)):
-        return "no split alpha = 0 run", "not run"
+        return "no split case-A run at alpha = 0", "not run"
     w = _mean(widths)
     return (f"damage-zone width {w:.3f} d at N = {study.cells} (rule: 0.15-0.45 d; independence of N "
             "above 5000 is not checked here)"), _verdict(0.15 <= w <= 0.45)
