@@ -60,7 +60,7 @@ def setting(name, case):
 def member(tess, alpha, case, name, max_displacement, checkpoint=None):
     overrides, kwargs = setting(name, case)
     res = jc.simulate(tess, make_scene(alpha, case, **overrides), max_displacement=max_displacement,
-                      stop_after_peak=0.5, progress=False, checkpoint=checkpoint, **kwargs)
+                      stop_after_peak=0.5, progress=False, checkpoint=checkpoint, checkpoint_every=1, **kwargs)
     return dict(variant=name, fmax=res.fmax, delta_crit=res.delta_crit, steps=res.steps, dt=res.dt,
                 wall_s=res.wall_time, compile_s=res.compile_time, status=res.status,
                 top_displacement=res.top_displacement.tolist(), force=res.wall_normal_force[:, 0].tolist(),
@@ -192,8 +192,9 @@ def main():
                     help="stop here at the latest (d); runs also stop at 50 %% of Fmax after the peak")
     ap.add_argument("--json", help="the log: one JSON line per member, appended; members in it are skipped")
     ap.add_argument("--checkpoints", default=None,
-                    help="a folder: each member checkpoints its run there and resumes it if interrupted "
-                         "(a resumed member's wall_s counts its last part only)")
+                    help="a folder: each member checkpoints its run there after every chunk (a chunk of an "
+                         "explicit case-B run at N = 2000 is ~50 min) and resumes it if interrupted (a resumed "
+                         "member's wall_s counts its last part only)")
     ap.add_argument("--tables-from", nargs="+", help="print the tables from these logs instead of running")
     ap.add_argument("--reference", default="apgd K=1000", help="the variant the others are paired with")
     args = ap.parse_args()
