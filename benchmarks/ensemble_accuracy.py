@@ -192,9 +192,8 @@ def main():
                     help="stop here at the latest (d); runs also stop at 50 %% of Fmax after the peak")
     ap.add_argument("--json", help="the log: one JSON line per member, appended; members in it are skipped")
     ap.add_argument("--checkpoints", default=None,
-                    help="a folder: each member checkpoints its run there after every chunk (a chunk of an "
-                         "explicit case-B run at N = 2000 is ~50 min) and resumes it if interrupted (a resumed "
-                         "member's wall_s counts its last part only)")
+                    help="a folder: each member checkpoints its run there after every chunk and resumes it "
+                         "if interrupted (a resumed member's wall_s counts its last part only)")
     ap.add_argument("--tables-from", nargs="+", help="print the tables from these logs instead of running")
     ap.add_argument("--reference", default="apgd K=1000", help="the variant the others are paired with")
     args = ap.parse_args()
