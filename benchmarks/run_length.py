@@ -60,7 +60,7 @@ def main():
         alpha, shift = math.radians(args.alpha), 0.0
         scene = jc.Scene.three_contacts(alpha, args.case) if alpha else jc.Scene.diametral(args.case)
     if args.bond_damping is not None:
-        scene = scene.replace(bond_damping=args.bond_damping, solver=jc.default_solver(args.case, args.bond_damping))
+        scene = scene.replace(bond_damping=args.bond_damping)  # the solver default follows
     t0 = time.perf_counter()
     res = jc.simulate(tess, scene, stop_after_peak=0.05, max_displacement=args.cap, progress=False)
     s = summarise(tess, res, args.scene, args.case, alpha, args.seed, shift)
@@ -74,7 +74,7 @@ def main():
     print(f"pattern at the study's cap ({args.study_cap:g} d): "
           f"{classify_pattern(tess, study_end, pattern_alpha)}; at the end: {s.pattern}")
     ligaments = (0.0, LIGAMENT, 0.2, 0.3, 0.5)
-    for moment, broken in ((f"the study's cap", study_end), ("the end", res.bond_break_step >= 0)):
+    for moment, broken in (("the study's cap", study_end), ("the end", res.bond_break_step >= 0)):
         counts = [jc.parts(tess, ~broken, ligament=lig).main() for lig in ligaments]
         print(f"parts above 10 % at {moment}, ligaments cut up to " +
               ", ".join(f"{lig:g}: {c}" for lig, c in zip(ligaments, counts)) + " of the section")
