@@ -120,6 +120,23 @@ def test_results_come_back_in_order_and_as_they_finish():
     assert results[0].dt == results[1].dt and results[0].compile_time == results[1].compile_time > 0
 
 
+def test_the_workers_take_the_longest_batches_first(monkeypatch):
+    # Sizes 30 and 80 run as two programs (size classes); the larger one has more contact
+    # points and a smaller time step, so the pool gets it first whatever the members' order.
+    given = []
+    imap = WorkerPool.imap
+
+    def recording(self, work, tasks):
+        given.extend(max(m.tessellation.n_cells for m in task.members) for task in tasks)
+        return imap(self, work, tasks)
+
+    monkeypatch.setattr(WorkerPool, "imap", recording)
+    ms = [jc.Member(jc.tessellate_cylinder(n, seed=0), jc.Scene.diametral("A")) for n in (30, 80)]
+    results = jc.simulate_ensemble(ms, batch_size=1, processes=2, **CONTROL)
+    assert given == [80, 30]
+    assert results[0].dt > results[1].dt  # results stay in the members' order
+
+
 def test_skipped_members_keep_the_others_as_they_would_have_run():
     # The members of members(3) have different sizes, hence different stability limits; the
     # group's time step is the smallest. Skipping members (what an interrupted study resumes

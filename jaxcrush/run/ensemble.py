@@ -171,6 +171,9 @@ def _simulate_ensemble(members, pool: WorkerPool | None, *, batch_size, devices,
     results: list[Result | None] = [None] * len(members)
     bar = _progress(progress, len(members) - len(skip))
     if pool is not None:
+        # The workers take batches in this order: the longest first, so that the ensemble does
+        # not end on one long batch while the other workers idle.
+        batches.sort(key=_batch_cost, reverse=True)
         finished = ((batches[n], item) for n, item in pool.imap(_run_batch, batches))
     else:
         cache = {"devices": devices}
@@ -186,6 +189,16 @@ def _simulate_ensemble(members, pool: WorkerPool | None, *, batch_size, devices,
     if bar is not None:
         bar.close()
     return results
+
+
+def _batch_cost(batch: "_Batch") -> float:
+    """A batch's cost up to a common factor: its members times their contact points (face rows
+    x points per face + wall points) times solver iterations per step times steps per unit of
+    top displacement."""
+    caps = batch.caps
+    points = caps["n_bonds"] * caps["points_per_face"] + caps["n_wall_points"]
+    velocity = max(float(np.max(m.params.velocity)) for m in batch.members)
+    return batch.length * points * batch.scene.solver.max_iter / (batch.dt * velocity)
 
 
 def _check_processes(processes, devices) -> None:
