@@ -93,7 +93,9 @@ def simulate_ensemble(members: Sequence[Member], *, batch_size: int | None = Non
         processes: on a CPU, run the batches in this many worker processes, each pinned to
             its own core (``run.pool``; the fastest layout on a multi-core CPU, see
             benchmarks/RESULTS.md) and each on one device, instead of in this process on
-            ``devices``; results are the same. Call it from a script only under
+            ``devices``; results are the same. The workers take the longest batches first
+            (members x contact points x iterations per step x steps per unit of
+            displacement), so that the ensemble does not end on one. Call it from a script only under
             ``if __name__ == "__main__":`` (the workers are spawned).
         skip: indices of members not to run (their results are None): they still count in
             their groups, so that the others run with the time step, capacities and batches
