@@ -4,9 +4,10 @@ contact lines made stronger.
 
     PYTHONPATH=. python benchmarks/contact_crush.py --sizes 200 500 1000 2000 --seeds 0 1 2 --json LOG
     PYTHONPATH=. python benchmarks/contact_crush.py --tables-from LOG
-    PYTHONPATH=. python benchmarks/contact_crush.py --study STUDY.npz
+    PYTHONPATH=. python benchmarks/contact_crush.py --study STUDY.npz [MORE.npz ...] --figure F.png
 
-(``--study``: the same measures for the size sweep of a saved study, from its summaries.)
+(``--study``: the same measures for the size sweeps of saved studies, merged, from their
+summaries, and their Fmax(N), delta_crit(N) figure.)
 
 A flat wall pressing a cylinder concentrates the load on a strip whose Hertz half-width
 a = sqrt(4 f R / (pi E)) (f the force per unit thickness, E = k* the patch test's modulus) is
@@ -32,6 +33,7 @@ import numpy as np
 jax.config.update("jax_enable_x64", True)
 
 import jaxcrush as jc  # noqa: E402
+from jaxcrush.study.report import _mech2 as draw_size_sweep  # noqa: E402
 from jaxcrush.study.study import first_peak  # noqa: E402
 
 from _machine import describe_machine  # noqa: E402
@@ -93,22 +95,44 @@ def tables(rows) -> str:
     return "\n".join(lines + ["", "Machines: " + "; ".join(sorted({r["machine"] for r in rows}))])
 
 
-def study_table(path: str, radius: float) -> str:
-    """The size sweep of the study saved at ``path``: per N, Fmax, the Hertz half-width over
-    the cell size, and where the bonds broken by the first peak lie."""
-    study = jc.Study.load(path)
-    runs = study.size_sweep()
-    lines = [f"Size sweep of {path} (alpha = 0, case A; {len(runs)} runs)", "",
-             "| N | runs | Fmax, mean +- std | Hertz half-width / cell size | delta_crit, mean | bonds broken by the "
-             f"peak, mean | of them within {radius:g} d of the contacts | in the centre (abs y < d/4) |",
+def merged_size_sweep(paths) -> tuple[list, list[str]]:
+    """The size-sweep runs of the studies saved at ``paths``, one per (N, replicate): a run
+    that two studies both have is taken from the later path, and each such pair's relative
+    difference in Fmax is reported (the same grain and scene: round-off apart, or the code's
+    changes between the studies)."""
+    chosen, notes = {}, []
+    for path in paths:
+        for r in jc.Study.load(path).size_sweep():
+            key = (r.n_cells, r.replicate)
+            if key in chosen:
+                notes.append(f"N = {key[0]} replicate {key[1]}: Fmax {chosen[key].fmax:.5g} -> {r.fmax:.5g} "
+                             f"({100 * (r.fmax / chosen[key].fmax - 1):+.2f} %)")
+            chosen[key] = r
+    return [chosen[k] for k in sorted(chosen)], notes
+
+
+def study_table(paths, radius: float, figure: str | None) -> str:
+    """The size sweep of the studies saved at ``paths`` (``merged_size_sweep``): per N, Fmax,
+    the Hertz half-width over the cell size, and where the bonds broken by the first peak
+    lie; ``figure``: a PNG of Fmax and delta_crit against N (the study's ``mech2.png``)."""
+    runs, notes = merged_size_sweep(paths)
+    lines = [f"Size sweep of {', '.join(paths)} (alpha = 0, case A; {len(runs)} runs)", "",
+             "| N | runs | Fmax, mean +- std | Hertz half-width / cell size | delta_crit, mean +- std | bonds broken by "
+             f"the peak, mean | of them within {radius:g} d of the contacts | in the centre (abs y < d/4) |",
              "|---|---|---|---|---|---|---|---|"]
     for n in sorted({r.n_cells for r in runs}):
         rs = [r for r in runs if r.n_cells == n]
-        f = np.array([r.fmax for r in rs])
+        f, dc = np.array([r.fmax for r in rs]), np.array([r.delta_crit for r in rs])
         xy = np.concatenate([r.peak_broken_xy for r in rs])
         lines.append(f"| {n} | {len(rs)} | {f.mean():.4g} +- {f.std():.2g} | {hertz_over_cell(f.mean(), n):.2f} | "
-                     f"{np.mean([r.delta_crit for r in rs]):.3g} | {len(xy) / len(rs):.0f} | "
+                     f"{dc.mean():.3g} +- {dc.std():.2g} | {len(xy) / len(rs):.0f} | "
                      f"{100 * near_contacts(xy, radius).mean():.0f} % | {100 * (np.abs(xy[:, 1]) < 0.25).mean():.0f} % |")
+    if notes:
+        lines += ["", "Runs in more than one study: " + "; ".join(notes)]
+    if figure:
+        study = jc.Study.load(paths[-1])
+        draw_size_sweep(study.replace_runs(runs), figure)
+        lines += ["", f"figure: {figure}"]
     return "\n".join(lines)
 
 
@@ -123,10 +147,12 @@ def main():
                     "force has fallen to half its peak")
     ap.add_argument("--json", help="the log, one JSON line per run (appended; runs in it are skipped)")
     ap.add_argument("--tables-from", nargs="+")
-    ap.add_argument("--study", help="a saved study (study.npz): tabulate its size sweep instead of running")
+    ap.add_argument("--study", nargs="+", help="saved studies (study.npz): tabulate their size sweeps, merged, "
+                    "instead of running")
+    ap.add_argument("--figure", help="with --study: a PNG of Fmax and delta_crit against N")
     args = ap.parse_args()
     if args.study:
-        print(study_table(args.study, args.radius))
+        print(study_table(args.study, args.radius, args.figure))
         return
     if args.tables_from:
         print(tables([json.loads(line) for p in args.tables_from for line in pathlib.Path(p).read_text().splitlines()]))
