@@ -24,8 +24,6 @@ broken by it and where, and the run's force curve.
 from __future__ import annotations
 
 import argparse
-import json
-import pathlib
 
 import jax
 import numpy as np
@@ -36,6 +34,7 @@ import jaxcrush as jc  # noqa: E402
 from jaxcrush.study.report import _mech2 as draw_size_sweep  # noqa: E402
 from jaxcrush.study.study import first_peak  # noqa: E402
 
+from _log import append_row, done_keys, read_rows  # noqa: E402
 from _machine import describe_machine  # noqa: E402
 
 VARIANTS = ("uniform", "strong contacts")
@@ -155,13 +154,11 @@ def main():
         print(study_table(args.study, args.radius, args.figure))
         return
     if args.tables_from:
-        print(tables([json.loads(line) for p in args.tables_from for line in pathlib.Path(p).read_text().splitlines()]))
+        print(tables(read_rows(args.tables_from)))
         return
     if not args.json:
         raise SystemExit("--json LOG is needed to run (or --tables-from LOG to tabulate)")
-    log = pathlib.Path(args.json)
-    done = {(r["cells"], r["seed"], r["variant"], r["radius"], r["factor"])
-            for r in map(json.loads, log.read_text().splitlines())} if log.exists() else set()
+    done = done_keys(args.json, lambda r: (r["cells"], r["seed"], r["variant"], r["radius"], r["factor"]))
     machine = describe_machine().lstrip("# ")
     for n in args.sizes:
         for seed in args.seeds:
@@ -170,8 +167,7 @@ def main():
                     continue
                 row = dict(cells=n, seed=seed, variant=variant, radius=args.radius, factor=args.factor,
                            machine=machine, **member(n, seed, variant, args.radius, args.factor, args.cap))
-                with open(log, "a") as f:
-                    f.write(json.dumps(row) + "\n")
+                append_row(args.json, row)
                 print(f"N={n} seed {seed} {variant}: Fmax {row['fmax']:.4g} at {row['delta_crit']:.3g} d, "
                       f"{row['broken_at_peak']} broken by the peak ({row['near_contacts_at_peak']} near the "
                       f"contacts), {row['steps']} steps, {row['wall_s']:.0f} s", flush=True)

@@ -22,7 +22,6 @@ setting with the wall speed perturbed in the 12th digit, which changes nothing p
 from __future__ import annotations
 
 import argparse
-import json
 import pathlib
 import re
 
@@ -30,6 +29,7 @@ import numpy as np
 
 import jaxcrush as jc
 
+from _log import append_row, done_keys, read_rows
 from _machine import describe_machine
 from error_vs_runtime import SCENES, VARIANTS, broken_by_peak, make_scene
 
@@ -68,11 +68,7 @@ def member(tess, alpha, case, name, max_displacement, checkpoint=None):
 
 
 def run_members(args):
-    log = pathlib.Path(args.json)
-    done = set()
-    if log.exists():
-        done = {(r["cells"], r["scene"], r["case"], r["seed"], r["variant"])
-                for r in map(json.loads, log.read_text().splitlines())}
+    done = done_keys(args.json, lambda r: (r["cells"], r["scene"], r["case"], r["seed"], r["variant"]))
     machine = describe_machine().lstrip("# ")
     print(machine, flush=True)
     for seed in args.seeds:
@@ -87,8 +83,7 @@ def run_members(args):
                 checkpoint = pathlib.Path(args.checkpoints) / f"N{args.cells}_{args.scene}_{args.case}_seed{seed}_{tag}.h5"
             row = member(tess, SCENES[args.scene], args.case, name, args.max_displacement, checkpoint)
             row = dict(cells=args.cells, scene=args.scene, case=args.case, seed=seed, machine=machine, **row)
-            with open(log, "a") as f:
-                f.write(json.dumps(row) + "\n")
+            append_row(args.json, row)
             print(f"seed {seed} {name}: Fmax {row['fmax']:.4e} delta_crit {row['delta_crit']:.3e} "
                   f"{row['steps']} steps {row['wall_s']:.0f} s {row['status']}", flush=True)
 
@@ -198,7 +193,7 @@ def main():
     ap.add_argument("--reference", default="apgd K=1000", help="the variant the others are paired with")
     args = ap.parse_args()
     if args.tables_from:
-        rows = [json.loads(line) for p in args.tables_from for line in pathlib.Path(p).read_text().splitlines()]
+        rows = read_rows(args.tables_from)
         print(tables(rows, args.reference))
     elif not args.json:
         raise SystemExit("--json LOG is needed to run members (or --tables-from LOG to tabulate)")

@@ -18,9 +18,7 @@ skipped. The log keeps each run's lateral forces against the top displacement.
 from __future__ import annotations
 
 import argparse
-import json
 import math
-import pathlib
 
 import jax
 import numpy as np
@@ -30,6 +28,7 @@ jax.config.update("jax_enable_x64", True)
 import jaxcrush as jc  # noqa: E402
 from jaxcrush.study.claims import lateral_imbalance  # noqa: E402
 
+from _log import append_row, done_keys, read_rows  # noqa: E402
 from _machine import describe_machine  # noqa: E402
 
 _MU_WALLS = jc.Params().mu_walls  # both cases' wall friction (the paper's mu_pw)
@@ -84,14 +83,12 @@ def main():
     ap.add_argument("--tables-from", nargs="+")
     args = ap.parse_args()
     if args.tables_from:
-        print(tables([json.loads(line) for p in args.tables_from for line in pathlib.Path(p).read_text().splitlines()]))
+        print(tables(read_rows(args.tables_from)))
         return
     if not args.json:
         raise SystemExit("--json LOG is needed to run (or --tables-from LOG to tabulate)")
-    log = pathlib.Path(args.json)
     mu = _MU_WALLS if args.mu_walls is None else args.mu_walls
-    done = {(r["cells"], r["seed"], r["alpha"], r["case"], r.get("mu_walls", _MU_WALLS))
-            for r in map(json.loads, log.read_text().splitlines())} if log.exists() else set()
+    done = done_keys(args.json, lambda r: (r["cells"], r["seed"], r["alpha"], r["case"], r.get("mu_walls", _MU_WALLS)))
     machine = describe_machine().lstrip("# ")
     for n in args.sizes:
         for seed in args.seeds:
@@ -100,8 +97,7 @@ def main():
                     continue
                 row = dict(cells=n, seed=seed, alpha=alpha, case=args.case, mu_walls=mu, machine=machine,
                            **member(n, seed, alpha, args.case, args.cap, args.mu_walls))
-                with open(log, "a") as f:
-                    f.write(json.dumps(row) + "\n")
+                append_row(args.json, row)
                 print(f"N={n} seed {seed} alpha {alpha:g}: imbalance {100 * row['imbalance']:.1f} % before the "
                       f"first break at {row['first_break']:.3g} d ({row['steps']} steps, {row['wall_s']:.0f} s)",
                       flush=True)

@@ -31,8 +31,6 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import json
-import pathlib
 import statistics
 import time
 
@@ -47,6 +45,7 @@ from jaxcrush.model import stability
 from jaxcrush.model.prepare import host_model
 from jaxcrush.dynamics.step import pose
 
+from _log import append_row, read_rows
 from _machine import describe_machine
 from error_vs_runtime import SCENES, make_scene
 
@@ -165,8 +164,7 @@ def run_snapshots(args):
                 for name, solver in settings.items():
                     out, ms = timed(solver_of(scene, model, params, state, solver))
                     row = dict(head, setting=name, ms=ms, **errors(out, ref, model.wall_index, loading))
-                    with open(args.json, "a") as f:
-                        f.write(json.dumps(row) + "\n")
+                    append_row(args.json, row)
                     print(f"  {name:>20}: wall {100 * row['wall']:+.3f} %  walls {100 * row['walls']:.3f} %  "
                           f"velocity {100 * row['velocity']:.3f} %  faces {100 * row['faces']:.1f} %  "
                           f"{ms:.1f} ms", flush=True)
@@ -215,7 +213,7 @@ def main():
     ap.add_argument("--tables-from", nargs="+")
     args = ap.parse_args()
     if args.tables_from:
-        print(tables([json.loads(line) for p in args.tables_from for line in pathlib.Path(p).read_text().splitlines()]))
+        print(tables(read_rows(args.tables_from)))
     elif not args.json:
         raise SystemExit("--json LOG is needed to run (or --tables-from LOG to tabulate)")
     else:
