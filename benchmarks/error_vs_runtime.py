@@ -105,6 +105,12 @@ VARIANTS = {
                                            "contact_stiffness": 1e5}, {}),
     "implicit dashpots K=200 kappa=1e3": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=200),
                                            "contact_stiffness": 1e3}, {}),
+    # Implicit springs (Scene.bond_springs): the default step is IMPLICIT_SPRINGS_STEP (4) x the
+    # springs' explicit limit; "dt/2" halves it.
+    "implicit springs": ({"bond_damping": "implicit", "bond_springs": "implicit"}, {}),
+    **{f"implicit springs K={k}{tag}": ({"bond_damping": "implicit", "bond_springs": "implicit",
+                                         "solver": jc.Solver(max_iter=k)}, kwargs)
+       for k in (200, 300, 400, 500, 600, 800, 1000) for tag, kwargs in (("", {}), (" dt/2", {"dt_safety": DT_SAFETY / 2}))},
     "float32": ({"dtype": "float32"}, {}),
     "implicit dashpots K=500 float32": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=500),
                                          "dtype": "float32"}, {}),

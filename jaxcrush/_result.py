@@ -77,7 +77,9 @@ class Result:
         The final fields (break steps and modes, displacement, rotation, ``state``, ``steps``)
         are those of the last record: the run's state freezes at the record that stops it, so
         every number, file and figure of a result describes that moment.
-        steps, dt, dt_limit, record_every, wall_time (s, without compile), compile_time (s).
+        steps, dt, dt_limit (the explicit stability limit; with implicit springs an accuracy
+            bound, ``Scene.bond_springs``), record_every, wall_time (s, without compile),
+            compile_time (s).
         scene: the scene run (wall gaps in d); zeta0: the unshifted run's delta_crit when the
             requested scene had gaps in units of zeta0 (nan otherwise).
     """

@@ -24,6 +24,7 @@ _POINTS = (1, 3, 4, 0)
 _BOND_FORCES = ("energy", "points")
 _CONTACT_LAWS = ("gap", "velocity")
 _BOND_DAMPING = ("explicit", "implicit")
+_BOND_SPRINGS = ("explicit", "implicit")
 _BREAKAGE = ("brittle", "smooth")
 
 
@@ -169,6 +170,17 @@ class Scene:
             (None): ``default_bond_damping``: implicit in both cases (the measurements that
             chose it: benchmarks/RESULTS.md, "Error against run time" for case A, "Case B:
             time step and iterations" for case B, where the explicit scheme stays available).
+        bond_springs: ``"explicit"`` (default, also for None; the paper's scheme: the spring forces of a step
+            are those of the configuration where it is posed, so the stiffest bond mode bounds
+            dt) or ``"implicit"`` (linearly implicit: the springs' stiffness along the bond
+            rows, ``k theta dt``, joins the dashpot coefficient of the implicit bond rows, so
+            the spring impulse of a step is taken at the end-of-step configuration linearised
+            about the posed one: backward Euler for the springs at theta = 1, stable at any
+            dt, with numerical damping of the modes faster than 1 / dt, once the solve has
+            converged: a step cut short by the iteration cap is partly explicit). Needs
+            ``bond_damping="implicit"``, and with tangential springs ``bond_forces="energy"``;
+            dt is then not bounded by the springs: its limit (``dt_limit``) is
+            ``prepare.IMPLICIT_SPRINGS_STEP`` times their explicit limit, an accuracy bound.
         bond_breakage: ``"brittle"`` (default, the paper's model: a bond breaks at once when
             a component reaches its strength) or ``"smooth"``: a damage variable D rises from
             0 to 1 over a load-to-strength ratio ``1 +- Params.break_width / 2`` (smoothstep,
@@ -192,7 +204,7 @@ class Scene:
             times the face's bond normal stiffness k_n = k_n* S / l0; solved implicitly in the
             same solve (a compliance term on each row), so dt is not reduced; kappa -> infinity
             recovers the rigid model. Wall contacts stay rigid. Needs the gap law.
-        solver: contact-solver settings; default ``default_solver(case, bond_damping)``: APGD
+        solver: contact-solver settings; default ``default_solver(case, bond_damping, bond_springs)``: APGD
             with the iteration count of ``DEFAULT_ITERATIONS`` (case B's frictional network
             needs several times case A's; benchmarks/RESULTS.md, "Error against run time").
         gravity: a body acceleration (units of d / tau^2), or None (the paper's scenes: no
@@ -206,6 +218,7 @@ class Scene:
     bond_tangential: bool = True
     bond_forces: str | None = None
     bond_damping: str | None = None
+    bond_springs: str | None = None
     bond_breakage: str = "brittle"
     cell_friction: bool = False
     wall_friction: bool = True
@@ -234,8 +247,20 @@ class Scene:
             object.__setattr__(self, "bond_damping", default_bond_damping(self.case))
         if self.bond_damping not in _BOND_DAMPING:
             raise ValueError(f"bond_damping must be one of {_BOND_DAMPING}, got {self.bond_damping!r}")
+        if self.bond_springs is None:
+            object.__setattr__(self, "bond_springs", "explicit")
+        if self.bond_springs not in _BOND_SPRINGS:
+            raise ValueError(f"bond_springs must be one of {_BOND_SPRINGS}, got {self.bond_springs!r}")
+        if self.bond_springs == "implicit" and self.bond_damping != "implicit":
+            raise ValueError("bond_springs='implicit' needs bond_damping='implicit' (the springs join the "
+                             f"dashpots' rows of the contact solve), got bond_damping={self.bond_damping!r}")
+        if self.bond_springs == "implicit" and self.bond_forces == "points" and self.bond_tangential:
+            # Those rows are the seeds' relative velocity along the frame, not the stretch rates:
+            # the stiffness on them would drag a rigidly turning pair.
+            raise ValueError("bond_springs='implicit' with tangential springs needs bond_forces='energy' "
+                             "(its rows are the stretch rates), got bond_forces='points'")
         if self.solver is None:
-            object.__setattr__(self, "solver", default_solver(self.case, self.bond_damping))
+            object.__setattr__(self, "solver", default_solver(self.case, self.bond_damping, self.bond_springs))
         elif not isinstance(self.solver, Solver):
             raise ValueError(f"solver must be a Solver (or None for the case's default), got {self.solver!r}")
         if self.bond_breakage not in _BREAKAGE:
@@ -305,7 +330,7 @@ class Scene:
     def replace(self, **changes) -> "Scene":
         """A copy with ``changes``. A new ``case`` brings its model terms (``case_terms``), and
         bond forces, bond damping or solver equal to its default follows the fields it depends
-        on (case, bond damping), except for the fields that ``changes`` names."""
+        on (case, bond damping, bond springs), except for the fields that ``changes`` names."""
         if changes.get("case", self.case) != self.case:
             changes = {**case_terms(changes["case"]), **changes}
         defaults = {}
@@ -313,7 +338,7 @@ class Scene:
             defaults["bond_forces"] = None
         if self.bond_damping == default_bond_damping(self.case):
             defaults["bond_damping"] = None
-        if self.solver == default_solver(self.case, self.bond_damping):
+        if self.solver == default_solver(self.case, self.bond_damping, self.bond_springs):
             defaults["solver"] = None
         return dataclasses.replace(self, **{**defaults, **changes})
 
@@ -353,8 +378,10 @@ _CASE_FORCES = {"A": "energy", "B": "points"}
 _CASE_DAMPING = {"A": "implicit", "B": "implicit"}
 # APGD iterations per step of the default solver, per (case, bond damping): the one home of
 # these counts (chosen on the error-against-run-time study, benchmarks/RESULTS.md).
+# The key is the bond scheme: the bond damping, or "implicit springs" (Scene.bond_springs, whose
+# stiff bond rows need more iterations at their longer step: RESULTS.md, "Implicit springs").
 DEFAULT_ITERATIONS = {("A", "implicit"): 200, ("A", "explicit"): 100, ("B", "implicit"): 500,
-                      ("B", "explicit"): 1000}
+                      ("B", "explicit"): 1000, ("A", "implicit springs"): 400, ("B", "implicit springs"): 500}
 
 
 def default_bond_forces(case: str) -> str:
@@ -371,15 +398,20 @@ def default_bond_damping(case: str) -> str:
     return _CASE_DAMPING[case]
 
 
-def default_solver(case: str, bond_damping: str | None = None, **settings) -> Solver:
-    """The default contact solver of a case and bond damping (None: the case's default):
-    APGD with the iteration count of ``DEFAULT_ITERATIONS``; ``settings`` (Solver fields)
-    override it."""
+def default_solver(case: str, bond_damping: str | None = None, bond_springs: str | None = None,
+                   **settings) -> Solver:
+    """The default contact solver of a case, bond damping (None: the case's default) and bond
+    springs: APGD with the iteration count of ``DEFAULT_ITERATIONS``; ``settings`` (Solver
+    fields) override it; None: each field's default."""
     _check_case(case)
     damping = default_bond_damping(case) if bond_damping is None else bond_damping
     if damping not in _BOND_DAMPING:
         raise ValueError(f"bond_damping must be one of {_BOND_DAMPING}, got {damping!r}")
-    return Solver(**{"max_iter": DEFAULT_ITERATIONS[(case, damping)], **settings})
+    bond_springs = "explicit" if bond_springs is None else bond_springs
+    if bond_springs not in _BOND_SPRINGS:
+        raise ValueError(f"bond_springs must be one of {_BOND_SPRINGS}, got {bond_springs!r}")
+    scheme = "implicit springs" if bond_springs == "implicit" else damping
+    return Solver(**{"max_iter": DEFAULT_ITERATIONS[(case, scheme)], **settings})
 
 
 def case_terms(case: str) -> dict:

@@ -99,14 +99,15 @@ def test_two_cell_smooth_damage_law(pair, axis, brk):
     assert float(state.bond_damage[0]) == 1.0 and not bool(state.bond_intact[0])
 
 
-def oscillate(pair, damping, xi, dt_periods=None, dt_over_limit=None, steps=2400):
+def oscillate(pair, damping, xi, dt_periods=None, dt_over_limit=None, steps=2400, **scene_terms):
     """A free normal oscillation of the two-cell bond (no contacts): ``(x [steps], energy
-    [steps], model, info)`` with energy = kinetic + elastic + dissipated."""
-    scene = FREE.replace(bond_tangential=False, bond_damping=damping)
+    [steps], model, info)`` with energy = kinetic + elastic + dissipated; ``dt_over_limit`` is
+    in units of the springs' explicit limit."""
+    scene = FREE.replace(bond_tangential=False, bond_damping=damping, **scene_terms)
     params = free_params(k_t=0.0, damping=xi, sigma_n=10.0)
     model, params, info = prepare(pair, scene, params)
     omega = np.sqrt(2.0 / float(model.bond_mred[0]))  # k = 2, m_red = m / 2
-    dt = 2 * np.pi / omega / dt_periods if dt_periods else dt_over_limit * info["dt_limit"]
+    dt = 2 * np.pi / omega / dt_periods if dt_periods else dt_over_limit * info["dt_explicit"]
     # The bond alone: no contact points, so an implicit dashpot is a single row of the solve,
     # lambda_max(D^-1 (W + C)) = 1 exactly.
     model = model.replace(face_mask=jnp.zeros_like(model.face_mask), dt=jnp.asarray(dt),
@@ -164,6 +165,38 @@ def test_stability_limit_of_one_bond(pair, damping):
     assert np.all(np.isfinite(below)) and abs(below[-1]) < 1e-3
     above = oscillate(pair, damping, 0.0 if damping == "implicit" else xi, dt_over_limit=1.05, steps=400)[0]
     assert not (abs(above[-1]) < 1e-3)
+
+
+@pytest.mark.parametrize("theta", [1.0, 0.5])
+@pytest.mark.parametrize("xi", [0.0, 0.3])
+def test_implicit_springs_are_the_linearly_implicit_step(pair, theta, xi):
+    """With implicit springs the bond's relative motion x (stretch) follows, at 5x the
+    springs' explicit limit (omega dt = 10), the recurrence x_m = x + (1 - theta) dt v,
+    v+ = (v - dt omega^2 x_m) / (1 + c dt + theta omega^2 dt^2), x+ = x_m + theta dt v+
+    (c = 2 xi omega: the end-of-step spring force linearised about x_m, with the implicit
+    dashpot): stable, and at theta = 1 backward Euler, whose energy never grows."""
+    steps = 40
+    x, energy, model, info, omega = oscillate(pair, "implicit", xi, dt_over_limit=5.0, steps=steps,
+                                              theta=theta, bond_springs="implicit")
+    dt, c = float(model.dt), 2 * xi * omega
+    assert omega * dt == pytest.approx(10.0, rel=1e-3)
+    rel, v, expect = 2e-3, 0.0, []  # the helper's start: cell q at +1e-3, p at -1e-3
+    for _ in range(steps):
+        mid = rel + (1 - theta) * dt * v
+        v = (v - dt * omega**2 * mid) / (1 + c * dt + theta * (omega * dt) ** 2)
+        rel = mid + theta * dt * v
+        expect.append(rel / 2)
+    np.testing.assert_allclose(x, expect, rtol=1e-7, atol=1e-12 * 2e-3)
+    assert np.max(np.abs(x[steps // 2:])) < 0.5e-3  # decays from 1e-3
+    if theta == 1.0:
+        assert np.all(np.diff(energy) <= 1e-12 * energy[0])
+    if xi == 0.0:
+        # Only the dashpots' share of the rows' impulse is booked as dissipation: none here,
+        # so the energy falls by backward Euler's numerical damping alone.
+        e0 = 0.5 * 2.0 * (2e-3) ** 2
+        elastic = 0.5 * 2.0 * (2 * x[:5]) ** 2  # while far above round-off
+        assert np.all(energy <= e0 * (1 + 1e-9)) and np.all(energy[:5] >= elastic * (1 - 1e-9))
+        assert energy[-1] < 0.5 * e0
 
 
 @pytest.mark.parametrize("mode", ["points", "energy"])

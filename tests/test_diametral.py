@@ -83,6 +83,24 @@ def test_implicit_dashpots_follow_the_explicit_curve_at_a_larger_step(small):
     np.testing.assert_allclose(imp.wall_normal_force[late, 1], imp.wall_normal_force[late, 0], rtol=0.01)
 
 
+@pytest.mark.slow
+def test_implicit_springs_follow_the_explicit_curve_at_a_larger_step(small):
+    # Implicit springs at their default step (IMPLICIT_SPRINGS_STEP x the springs' explicit
+    # limit) give the explicit springs' quasi-static curve, and (energy-form bonds) create no
+    # energy: what the balance misses is backward Euler's numerical damping, >= 0.
+    runs = {s: jc.simulate(small, jc.Scene.diametral("A", bond_springs=s), max_displacement=6e-4, progress=False)
+            for s in ("explicit", "implicit")}
+    exp, imp = runs["explicit"], runs["implicit"]
+    assert imp.dt > 3.5 * exp.dt
+    late = (imp.top_displacement > 2e-4) & (imp.top_displacement <= exp.top_displacement[-1])
+    assert late.sum() >= 5
+    ref = np.interp(imp.top_displacement[late], exp.top_displacement, exp.wall_normal_force[:, 0])
+    # 1.0 % apart here (2026-12-23); 100 iterations instead of the default's 400: 45 %.
+    np.testing.assert_allclose(imp.wall_normal_force[late, 0], ref, rtol=0.02)
+    missing = imp.work - imp.kinetic_energy - imp.elastic_energy - imp.dissipated_energy
+    assert np.all(missing >= -1e-3 * imp.work.max()) and np.all(missing <= 0.05 * imp.work.max())
+
+
 def crack_statistics(tess, res, split_at=2.5):
     """Broken bonds at the peak: how many lie within 0.1 d of x = 0, and how many right under
     the walls (|y| > 0.4); and the fragment masses at ``split_at`` delta_crit."""

@@ -48,7 +48,7 @@ def test_a_forced_unstable_step_stops_when_it_creates_kinetic_energy(tess):
     limit = host_model(tess, scene)[2]["dt_limit"]
     with pytest.warns(UserWarning, match="stability limit"):
         res = jc.simulate(tess, scene, dt=3 * limit, force_dt=True, max_displacement=2e-3, progress=False)
-    assert res.status.startswith("diverged: kinetic energy ") and "above the stability limit" in res.status
+    assert res.status.startswith("diverged: kinetic energy ") and "above its limit, dt_limit" in res.status
     ratio = res.kinetic_energy / np.abs(res.work)
     assert ratio[-1] > ENERGY_GROWTH and np.all(ratio[:-1] <= ENERGY_GROWTH)
     assert int(res.status.split(" by step ")[1].split()[0]) == res.steps
@@ -58,6 +58,25 @@ def test_a_forced_unstable_step_stops_when_it_creates_kinetic_energy(tess):
     with pytest.warns(UserWarning, match="stability limit"):
         res = jc.simulate(tess, stable, dt=3 * limit, force_dt=True, max_displacement=1e-3, progress=False)
     assert not res.status.startswith("diverged")
+
+
+def test_implicit_springs_take_four_times_the_springs_limit(tess):
+    # The springs' explicit limit stays the reference; the step limit of implicit springs is
+    # IMPLICIT_SPRINGS_STEP times it (an accuracy bound), named in the refusal above it.
+    from jaxcrush.model.prepare import IMPLICIT_SPRINGS_STEP, host_model, prepare_host
+
+    explicit = host_model(tess, jc.Scene.diametral("A"))[2]
+    scene = jc.Scene.diametral("A", bond_springs="implicit")
+    info = host_model(tess, scene)[2]
+    assert info["dt_explicit"] == pytest.approx(explicit["dt_limit"], rel=1e-12)
+    assert info["dt_limit"] == pytest.approx(IMPLICIT_SPRINGS_STEP * explicit["dt_limit"], rel=1e-12)
+    host, _, full = prepare_host(tess, scene)
+    assert float(host.dt) == pytest.approx(0.9 * info["dt_limit"], rel=1e-12)
+    # The springs' stiffness makes the bond rows stiffer, so the Jacobi step shrinks.
+    assert full["jacobi_lambda_max"] > prepare_host(tess, jc.Scene.diametral("A"), dt=float(host.dt),
+                                                    force_dt=True)[2]["jacobi_lambda_max"]
+    with pytest.raises(ValueError, match=r"above the implicit springs' step limit \(4x their explicit limit\)"):
+        prepare_host(tess, scene, dt=1.01 * info["dt_limit"])
 
 
 def test_stops_at_the_displacement_or_after_the_peak(tess):

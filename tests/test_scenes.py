@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import jaxcrush as jc
+from jaxcrush._scene import DEFAULT_ITERATIONS
 from jaxcrush.study.config import expand, parse_config
 from jaxcrush.model.build import build_model
 
@@ -39,6 +40,11 @@ def test_three_contact_walls_touch_the_prism_with_normals_at_the_axis(alpha):
     (lambda: jc.Scene.diametral("B", solver={"max_iter": 50}), r"solver must be a Solver \(or None"),
     (lambda: jc.Scene.diametral("A").replace(case="b"), r"case must be one of \('A', 'B'\), got 'b'"),
     (lambda: jc.default_solver("A", "semi"), r"bond_damping must be one of \('explicit', 'implicit'\), got 'semi'"),
+    (lambda: jc.Scene.diametral("A", bond_springs="stiff"), r"bond_springs must be one of \('explicit', 'implicit'\), got 'stiff'"),
+    (lambda: jc.Scene.diametral("B", bond_springs="implicit", bond_damping="explicit"),
+     r"bond_springs='implicit' needs bond_damping='implicit'.*got bond_damping='explicit'"),
+    (lambda: jc.Scene.diametral("A", bond_springs="implicit", bond_forces="points"),
+     r"bond_springs='implicit' with tangential springs needs bond_forces='energy'.*got bond_forces='points'"),
 ])
 def test_impossible_scenes_are_refused(make, match):
     with pytest.raises(ValueError, match=match):
@@ -82,6 +88,16 @@ def test_the_default_numerics_follow_the_case():
     assert jc.Scene.diametral("A", bond_forces="points").replace(case="B").bond_forces == "points"
     assert jc.Scene.diametral("B", bond_forces="energy").replace(case="A").bond_forces == "energy"
     assert paper.replace(theta=0.9).solver == paper.solver
+    # Implicit springs take their own iteration count (their stiff rows, RESULTS.md), in a
+    # scene, through replace and in a configuration.
+    for case in ("A", "B"):
+        stiff = jc.Scene.diametral(case, bond_springs="implicit")
+        assert stiff.solver == jc.default_solver(case, bond_springs="implicit") == jc.Solver(
+            max_iter=DEFAULT_ITERATIONS[(case, "implicit springs")])
+        assert jc.Scene.diametral(case).replace(bond_springs="implicit") == stiff
+        assert stiff.replace(bond_springs="explicit") == jc.Scene.diametral(case)
+        spec, = expand(parse_config({"scene": {"case": case, "bond_springs": "implicit", "solver_tol": 1e-4}}))
+        assert spec.scene.solver == jc.Solver(max_iter=stiff.solver.max_iter, tol=1e-4)
 
 
 def test_three_contacts_balance_forces_before_the_first_break():

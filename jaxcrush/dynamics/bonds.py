@@ -23,7 +23,8 @@ from . import rotation as rot
 from . import vec
 from .state import SHEAR_S, SHEAR_T, TENSION
 
-__all__ = ["bond_geometry", "bond_stretch", "bond_update", "dashpot_eta", "elastic_energy", "stretch_at"]
+__all__ = ["bond_geometry", "bond_stretch", "bond_update", "dashpot_eta", "bond_row_eta", "elastic_energy",
+           "stretch_at"]
 
 
 def bond_geometry(model, displacement, rotation):
@@ -70,6 +71,20 @@ def dashpot_eta(model, params, n_comp):
     """``[b, n_comp]`` dashpot coefficients ``eta = 2 xi sqrt(k m_red)``."""
     _, k = _stiffness(model, params, n_comp)
     return 2.0 * params.damping * jnp.sqrt(k * model.bond_mred[:, None])
+
+
+def bond_row_eta(model, params, scene):
+    """``(eta_rows, eta) [b, n_comp]``: the coefficient of the implicit bond rows of the contact
+    solve (``dynamics.dashpots``, admittance ``dt eta_rows``) and the dashpots' part of it.
+    ``eta_rows = eta`` with explicit springs; with ``scene.bond_springs == "implicit"`` it adds
+    ``theta dt k``, the springs' stiffness over the part of the step that moves the
+    configuration (the end-of-step spring force ``F(q_m) - k theta dt U+`` to first order)."""
+    n_comp = 3 if scene.bond_tangential else 1
+    eta = dashpot_eta(model, params, n_comp)
+    if scene.bond_springs != "implicit":
+        return eta, eta
+    _, k = _stiffness(model, params, n_comp)
+    return eta + scene.theta * model.dt * k, eta
 
 
 def elastic_energy(model, params, stretch, intact, n_comp, damage=None):

@@ -8,6 +8,11 @@ relative velocity of the cohesion points, ``Q = -a U+`` with ``a = dt eta`` per 
 ``0.5 Q.(W + 1/a) Q + Q.U_free``: unconstrained (never projected) rows of the same Jacobi /
 APGD iteration as the contacts. A row's update is ``Q <- Q - rho (U + Q / a)``, stored as
 ``Q <- Q - rho U - decay Q`` so that ``a = 0`` (no damping) is a row that stays at zero.
+
+With implicit springs (``Scene.bond_springs``) the same rows carry the springs' end-of-step
+correction too: ``a = dt (eta + theta dt k)`` (``bonds.bond_row_eta``), the impulse
+``-k theta dt^2 U+`` that takes the spring force from the posed configuration to the end of the
+step, to first order.
 """
 
 from __future__ import annotations

@@ -8,11 +8,13 @@ With theta in [0.5, 1] the step is a drift-kick-drift splitting:
    gyroscopic term);
 3. contacts posed at ``q_m``: projected Jacobi for the impulses P, warm-started from the
    previous step, and ``v+ = v_free + M^-1 H P`` (with implicit dashpots, ``dynamics.dashpots``,
-   their impulses are rows of the same solve and step 2 has the springs only);
+   their impulses are rows of the same solve and step 2 has the springs only; with implicit
+   springs those rows also carry the springs' change over the step, linearised);
 4. drift ``q+ = q_m + theta dt v+``.
 
 theta = 1 is symplectic Euler for the bonds and theta = 1/2 the Stormer-Verlet drift-kick-
-drift; both are stable below the limit of ``model.stability``.
+drift; both are stable below the limit of ``model.stability``. With implicit springs and theta
+= 1 the bonds' step is backward Euler, stable at any dt (``Scene.bond_springs``).
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ import jax.numpy as jnp
 from . import rotation as rot
 from . import vec
 from .pytree import pytree_dataclass
-from .bonds import bond_geometry, bond_update, dashpot_eta
+from .bonds import bond_geometry, bond_row_eta, bond_update
 from .contacts import contact_geometry, relative_velocities
 from .dashpots import dashpot_rows
 from .solver import solve_contacts
@@ -111,7 +113,7 @@ def pose(scene, model, params, state: State) -> Posed:
     contacts = contact_geometry(model, params, scene, disp_m, rot_m, geometry[0], time_m, inv_inertia)
     start = (state.face_impulse, state.wall_impulse)
     if scene.bond_damping == "implicit":
-        eta = dashpot_eta(model, params, 3 if scene.bond_tangential else 1)
+        eta, _ = bond_row_eta(model, params, scene)
         if scene.bond_breakage == "smooth":
             eta = eta * (1.0 - damage)[:, None]
         arm = tuple(vec.add(model.bond_arm[:, s], geometry[2][s]) for s in (0, 1))
@@ -152,7 +154,12 @@ def step(scene, model, params, state: State, remat: bool = False):
     # step, dt^2 F M^-1 F / 2, as dissipation.)
     u0 = relative_velocities(model, contacts, jnp.concatenate([v, w], axis=1))
     u1 = relative_velocities(model, contacts, jnp.concatenate([v_new, w_new], axis=1))
-    contact_loss = -0.5 * sum(jnp.sum(p * (a + b)) for p, a, b in zip(impulses, u0, u1))
+    powers = [p * (a + b) for p, a, b in zip(impulses, u0, u1)]
+    if scene.bond_springs == "implicit":
+        # Only the dashpots' share of a bond row dissipates; the springs' share is elastic work.
+        eta_rows, eta = bond_row_eta(model, params, scene)
+        powers[2] = powers[2] * jnp.where(eta_rows > 0, eta / jnp.where(eta_rows > 0, eta_rows, 1.0), 0.0).T
+    contact_loss = -0.5 * sum(jnp.sum(p) for p in powers)
     uf1, uw1 = u1[:2]
     work = jnp.sum(pw[0] * contacts.wall_speed)
     if scene.gravity is not None:

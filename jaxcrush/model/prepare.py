@@ -18,9 +18,14 @@ from .build import build_model, to_device
 from .stability import jacobi_lambda_max, stability_limit
 
 __all__ = ["prepare", "prepare_host", "host_model", "choose_dt", "with_time_step", "cast_params",
-           "check_dt_safety", "check_dt", "check_inputs", "check_loading", "steps_per_record", "DT_SAFETY"]
+           "check_dt_safety", "check_dt", "check_inputs", "check_loading", "steps_per_record", "DT_SAFETY",
+           "IMPLICIT_SPRINGS_STEP"]
 
 DT_SAFETY = 0.9  # the default time step, as a fraction of the explicit stability limit
+# With implicit springs (Scene.bond_springs) no step is unstable; dt_limit is then this many times
+# the springs' explicit limit: the largest step measured to keep Fmax and delta_crit
+# (benchmarks/RESULTS.md, "Implicit springs").
+IMPLICIT_SPRINGS_STEP = 4.0
 
 
 def prepare(tessellation, scene, params=None, *, dt=None, dt_safety: float = DT_SAFETY, force_dt: bool = False):
@@ -38,7 +43,7 @@ def prepare_host(tessellation, scene, params=None, *, dt=None, dt_safety: float 
     check_dt_safety(dt_safety)
     check_dt(dt)
     host, params, info = host_model(tessellation, scene, params)
-    dt = choose_dt(dt, dt_safety, info["dt_limit"], force_dt)
+    dt = choose_dt(dt, dt_safety, info, force_dt)
     host, info = with_time_step(host, scene, params, info, dt)
     return host, params, info
 
@@ -65,30 +70,38 @@ def check_inputs(tessellation, scene, params) -> None:
 
 def host_model(tessellation, scene, params=None):
     """Validate and build the host model, before a time step is chosen: ``(model, params,
-    info)``, ``info`` with the explicit stability limit ``dt_limit``."""
+    info)``, ``info`` with the largest step ``dt_limit``: the explicit stability limit, or with
+    implicit springs ``IMPLICIT_SPRINGS_STEP`` times the springs' explicit limit (an accuracy
+    bound: no step is unstable there), with that explicit limit as ``dt_explicit``."""
     check_inputs(tessellation, scene, params)
     params = Params.for_case(scene.case) if params is None else params
     params.check(scene)
     host = build_model(tessellation, scene)
     implicit = scene.bond_damping == "implicit"
     info = stability_limit(host, params, scene.bond_tangential, scene.bond_forces == "energy", implicit)
+    info["dt_explicit"] = info["dt_limit"]
+    if scene.bond_springs == "implicit":
+        info["dt_limit"] = IMPLICIT_SPRINGS_STEP * info["dt_explicit"]
+        info["dt_limit_is"] = f"the implicit springs' step limit ({IMPLICIT_SPRINGS_STEP:g}x their explicit limit)"
     return host, params, info
 
 
-def choose_dt(dt, dt_safety: float, limit: float, force_dt: bool = False) -> float:
-    """``dt``, or ``dt_safety * limit`` when None; a ``dt`` above ``limit`` is refused unless
-    ``force_dt``."""
+def choose_dt(dt, dt_safety: float, info: dict, force_dt: bool = False) -> float:
+    """``dt``, or ``dt_safety * info["dt_limit"]`` when None; a ``dt`` above the limit is
+    refused unless ``force_dt`` (``info`` from ``host_model``)."""
     check_dt(dt)
+    limit = info["dt_limit"]
     if dt is None:
         return dt_safety * limit
+    what = info.get("dt_limit_is", "the explicit stability limit")
     if dt > limit and not force_dt:
         raise ValueError(
-            f"dt={dt:.4g} is above the explicit stability limit {limit:.4g} (by a factor "
+            f"dt={dt:.4g} is above {what} {limit:.4g} (by a factor "
             f"{dt / limit:.3g}); use dt <= {limit:.4g} or pass force_dt=True"
         )
     if dt > limit:
         # An unstable explicit step need not blow up: it can run to a normal end, wrong.
-        warnings.warn(f"dt={dt:.4g} is {dt / limit:.3g}x the explicit stability limit {limit:.4g} "
+        warnings.warn(f"dt={dt:.4g} is {dt / limit:.3g}x {what} {limit:.4g} "
                       "(force_dt=True): the results may be wrong without any sign of divergence; the "
                       "result's dt and dt_limit record it", stacklevel=3)
     return float(dt)
@@ -98,7 +111,8 @@ def with_time_step(host, scene, params, info, dt: float):
     """``host`` (from ``host_model``) with the time step ``dt`` and the Jacobi step that
     goes with it set, and ``info`` with ``dt`` and ``jacobi_lambda_max`` added."""
     implicit = scene.bond_damping == "implicit"
-    dashpots = (dict(params=params, tangential=scene.bond_tangential, dt=dt, frame_terms=scene.bond_forces == "energy")
+    dashpots = (dict(params=params, tangential=scene.bond_tangential, dt=dt, frame_terms=scene.bond_forces == "energy",
+                     springs=scene.theta if scene.bond_springs == "implicit" else 0.0)
                 if implicit else None)
     compliance = None
     if scene.contact_stiffness is not None:

@@ -151,7 +151,8 @@ def jacobi_lambda_max(model, face_friction: bool, wall_friction: bool, dashpots:
     C; C = 0 for rigid contacts, ``face_compliance [b]`` on the face points' normal rows of
     compliant ones) and, with ``dashpots = {"params", "tangential", "dt"}``, the implicit
     dashpot rows (compliance C = 1 / (dt eta), multiplicity 1 + the face's points on the rows
-    they share with them; the same D as ``dynamics.dashpots.dashpot_rows``)."""
+    they share with them; the same D as ``dynamics.dashpots.dashpot_rows``; ``"springs"``: theta
+    with implicit springs, whose ``theta dt k`` joins eta, ``dynamics.bonds.bond_row_eta``)."""
     rows, mult = _contact_rows(model, face_friction, wall_friction)
     compliance = np.zeros(rows.shape[0])
     if face_compliance is not None:
@@ -159,8 +160,8 @@ def jacobi_lambda_max(model, face_friction: bool, wall_friction: bool, dashpots:
         compliance[:len(face)] = face_compliance[face]  # the normal rows come first
     if dashpots is not None:
         b, bond, comps = _bond_rows(model, dashpots["tangential"], dashpots.get("frame_terms", False))
-        _, eta = _bond_coefficients(model, dashpots["params"], bond, comps)
-        admittance = dashpots["dt"] * eta
+        stiff, eta = _bond_coefficients(model, dashpots["params"], bond, comps)
+        admittance = dashpots["dt"] * (eta + dashpots.get("springs", 0.0) * dashpots["dt"] * stiff)
         keep = admittance > 0
         points = model.face_mask.sum(axis=1)[bond]
         shared = np.concatenate([np.full(len(model.bond_length), c == 0 or face_friction, float) for c in comps])

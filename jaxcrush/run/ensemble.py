@@ -140,7 +140,7 @@ def _simulate_ensemble(members, pool: WorkerPool | None, *, batch_size, devices,
             check_inputs(m.tessellation, m.scene, m.params)
             check_loading(m.scene)
             host, params, info = _host(built, m.tessellation, m.scene.unshifted(), m.params)
-            choose_dt(dt, dt_safety, info["dt_limit"])
+            choose_dt(dt, dt_safety, info)
         except ValueError as err:
             raise ValueError(f"ensemble member {i} ({m.label or 'no label'}): {err}") from None
         members[i] = dataclasses.replace(m, params=params)
@@ -152,7 +152,7 @@ def _simulate_ensemble(members, pool: WorkerPool | None, *, batch_size, devices,
         # The shifted scene may have other wall candidates than the unshifted one: rebuild.
         members[i] = dataclasses.replace(members[i], scene=members[i].scene.with_zeta0(float(zeta0[i])))
         host, _, info = _host(built, members[i].tessellation, members[i].scene, members[i].params)
-        choose_dt(dt, dt_safety, info["dt_limit"])
+        choose_dt(dt, dt_safety, info)
         prepared[i] = (host, info)
     limits = [info["dt_limit"] for _, info in prepared]
     caps = [capacities(host) for host, _ in prepared]

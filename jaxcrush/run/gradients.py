@@ -143,7 +143,7 @@ class FmaxObjective:
             try:
                 built.append(host_model(m.tessellation, m.scene, m.params))
                 if dt is not None:
-                    choose_dt(dt, dt_safety, built[-1][2]["dt_limit"])
+                    choose_dt(dt, dt_safety, built[-1][2])
             except ValueError as err:
                 raise ValueError(f"member {i} ({m.label or 'no label'}): {err}") from None
         if dt is None:

@@ -172,7 +172,7 @@ class RunTracker:
             elif code == 5:
                 self.status = (f"diverged: kinetic energy {rec['kinetic_energy'][-1]:.3g} above {ENERGY_GROWTH:g} x "
                                f"the walls' work {rec['work'][-1]:.3g} by step {round(rec['time'][-1] / self.dt)} "
-                               "(the time step is above the stability limit)")
+                               "(the time step is above its limit, dt_limit)")
             else:
                 self.status = STOP_NAMES[code]
 

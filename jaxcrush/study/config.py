@@ -17,7 +17,7 @@ all lists, in the order of the keys below (``seed`` varies fastest). ::
     gap_unit = "d"      # "d", or "zeta0": the top displacement at the unshifted run's peak
     case = "A"          # "A" or "B" (or ["A", "B"])
     dtype = "float64"
-    # any other Scene field: bond_damping, bond_forces, points_per_face, contact_stiffness,
+    # any other Scene field: bond_damping, bond_springs, bond_forces, points_per_face, contact_stiffness,
     # theta, contact_law, contact_correction, wall_window; solver_max_iter, solver_method,
     # solver_tol, solver_relaxation, solver_spectral_radius, solver_delay
 
@@ -44,7 +44,7 @@ from .._scene import Scene, default_bond_damping, default_solver
 __all__ = ["SCHEMA", "parse_config", "expand", "MemberSpec"]
 
 _NUMBER = (int, float)
-_SCENE_FIELDS = ("bond_damping", "bond_breakage", "bond_forces", "points_per_face", "contact_stiffness", "theta",
+_SCENE_FIELDS = ("bond_damping", "bond_springs", "bond_breakage", "bond_forces", "points_per_face", "contact_stiffness", "theta",
                  "contact_law", "contact_correction", "wall_window")
 _SOLVER_FIELDS = ("max_iter", "method", "tol", "relaxation", "spectral_radius", "delay")
 
@@ -179,7 +179,7 @@ def _build(point, cfg):
         extra = dict(get, dtype=cfg["scene"]["dtype"])
         if solver:
             damping = get.get("bond_damping") or default_bond_damping(case)
-            extra["solver"] = default_solver(case, damping, **solver)
+            extra["solver"] = default_solver(case, damping, get.get("bond_springs") or "explicit", **solver)
         if kind == "diametral":
             if alpha != 0 or gap != 0:
                 raise ValueError("the diametral scene takes no alpha_deg or gap (use three_contacts)")
