@@ -59,9 +59,11 @@ def setting(name, case):
 
 def member(tess, alpha, case, name, max_displacement, checkpoint=None):
     overrides, kwargs = setting(name, case)
-    res = jc.simulate(tess, make_scene(alpha, case, **overrides), max_displacement=max_displacement,
+    scene = make_scene(alpha, case, **overrides)
+    res = jc.simulate(tess, scene, max_displacement=max_displacement,
                       stop_after_peak=0.5, progress=False, checkpoint=checkpoint, checkpoint_every=1, **kwargs)
     return dict(variant=name, fmax=res.fmax, delta_crit=res.delta_crit, steps=res.steps, dt=res.dt,
+                max_iter=scene.solver.max_iter,
                 wall_s=res.wall_time, compile_s=res.compile_time, status=res.status,
                 top_displacement=res.top_displacement.tolist(), force=res.wall_normal_force[:, 0].tolist(),
                 broken_by_peak=np.flatnonzero(broken_by_peak(res)).tolist())
@@ -102,7 +104,10 @@ def paired(run, ref) -> dict:
 
 
 def iterations(row) -> int:
-    """The contact-solver iterations per step of a logged member's variant."""
+    """The contact-solver iterations per step of a logged member: as logged, or (rows logged
+    before the count was) its variant's count in today's code."""
+    if "max_iter" in row:
+        return row["max_iter"]
     overrides, _ = setting(row["variant"], row["case"])
     return make_scene(SCENES[row["scene"]], row["case"], **overrides).solver.max_iter
 

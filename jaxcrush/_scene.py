@@ -381,7 +381,7 @@ _CASE_DAMPING = {"A": "implicit", "B": "implicit"}
 # The key is the bond scheme: the bond damping, or "implicit springs" (Scene.bond_springs, whose
 # stiff bond rows need more iterations at their longer step: RESULTS.md, "Implicit springs").
 DEFAULT_ITERATIONS = {("A", "implicit"): 200, ("A", "explicit"): 100, ("B", "implicit"): 500,
-                      ("B", "explicit"): 1000, ("A", "implicit springs"): 400, ("B", "implicit springs"): 500}
+                      ("B", "explicit"): 1000, ("A", "implicit springs"): 400, ("B", "implicit springs"): 800}
 
 
 def default_bond_forces(case: str) -> str:
