@@ -3,10 +3,11 @@ compiled loop does per iteration, and the share of a step outside the solve.
 
     python benchmarks/solver_cost.py [--sizes 500 2000 5000] [--cases A B]
                                      [--dtypes float64 float32] [--methods apgd jacobi]
-                                     [--iterations 100] [--profile] [--reference] [--json out.jsonl]
-                                     [--batch 2 8]
+                                     [--kernels xla native] [--iterations 100] [--profile]
+                                     [--json out.jsonl] [--batch 2 8]
 
-For each size, case, dtype and method: the three-contact scene (alpha = 60 deg, the case's
+For each size, case, dtype, method and kernel (``Solver.kernel``: the XLA program or the fused
+C++ kernel, each row measured in the same process): the three-contact scene (alpha = 60 deg, the case's
 default damping and solver) is loaded for 50 steps (50 iterations each) so that contacts are
 closed, sticking and slipping; then one step at the scene's iteration count against one with
 a single iteration, compiled apart, medians: the difference over the count less one is one
@@ -17,9 +18,9 @@ PYTHONPATH=/tmp/old python benchmarks/solver_cost.py``). Where the tree has
 the posed problem of the next step. From the optimised HLO of the step: the operations of the solver's loop body (fusions,
 copies, scatters: one pass over memory each) and the bytes they write per iteration.
 ``--profile`` adds the five costliest operations of the body (XLA's own per-operation timings,
-``jax.profiler``). ``--reference`` times the fused reference loop (``_fused_reference.py``,
-numba, one thread: two passes per iteration) on the posed problem, after checking that its
-impulses equal the JAX solve's (largest difference relative to the largest impulse). The step at the
+``jax.profiler``; the XLA program only: the kernel is one custom call). For the kernel, the
+largest difference of its impulses from the XLA program's on the posed problem, relative to the
+largest impulse. The step at the
 default count gives the s per step, and the one-iteration step less one iteration the share of
 a step outside the solve.
 ``--batch B...`` instead times the posed solve of B members vmapped over one tessellation
@@ -55,7 +56,6 @@ except ImportError:
     pose = None
 from jaxcrush.model.prepare import prepare
 
-from _fused_reference import fused_reference
 from _machine import describe_machine
 
 ALPHA_DEG = 60.0
@@ -121,15 +121,20 @@ def _profile(f, args, ops, iterations, points):
     return [(name, t / 3 / iterations / points) for name, t in total.most_common(5)]
 
 
-def loaded(tess, case, dtype, method):
-    """``(scene, model, params, state, points)``: the scene after its loading steps."""
+def loaded(tess, case, dtype, method, kernel="xla"):
+    """``(scene, model, params, state, points)``: the scene after its loading steps (with the
+    XLA program), its solver set to ``kernel`` where the tree has ``Solver.kernel``."""
     scene = jc.Scene.three_contacts(np.deg2rad(ALPHA_DEG), case, dtype=dtype)
     scene = scene.replace(solver=dataclasses.replace(scene.solver, method=method))
+    use = {"kernel": kernel} if hasattr(scene.solver, "kernel") else {}
+    if not use and kernel != "xla":
+        raise SystemExit(f"kernel {kernel!r}: this tree has no Solver.kernel")
     model, params, _ = prepare(tess, scene)
     params = jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.dtype(dtype)), params)
     state = initial_state(model, scene)
     loading = scene.replace(solver=dataclasses.replace(scene.solver, max_iter=50))
     state, _ = run_records(loading, model, params, state, 1, LOAD_STEPS)
+    scene = scene.replace(solver=dataclasses.replace(scene.solver, **use))
     points = int(np.asarray(model.face_mask).sum() + np.asarray(model.wall_mask).sum())
     return scene, model, params, state, points
 
@@ -144,8 +149,8 @@ def _posed_solver(scene, model, params, k):
     return lambda c, vf, wf, ii, st: solve_contacts(model, c, params, sc, vf, wf, ii, st, model.dt)
 
 
-def measure(tess, case, dtype, method, iterations, profile, reference):
-    scene, model, params, state, points = loaded(tess, case, dtype, method)
+def measure(tess, case, dtype, method, kernel, iterations, profile):
+    scene, model, params, state, points = loaded(tess, case, dtype, method, kernel)
 
     def one_step(k):
         return run_records.lower(_with_iterations(scene, k), model, params, state, 1, 1).compile()
@@ -159,14 +164,14 @@ def measure(tess, case, dtype, method, iterations, profile, reference):
     long = one_step(k)
     step_s, one_s = step_seconds(long, repeats=3), step_seconds(one_step(1))
     per_step_iteration = (step_s - one_s) / (k - 1)
-    ops = loop_body_ops(long.as_text())
-    row = dict(n=tess.n_cells, case=case, dtype=dtype, method=method, contact_points=points,
+    ops = loop_body_ops(long.as_text()) if kernel == "xla" else []
+    row = dict(n=tess.n_cells, case=case, dtype=dtype, method=method, kernel=kernel, contact_points=points,
                ms_per_iteration=1e3 * per_step_iteration, ns_per_point_iteration=1e9 * per_step_iteration / points,
                body_ops=len(ops), body_fusions=sum(op == "fusion" for _, op, _ in ops),
                body_copies=sum(op == "copy" for _, op, _ in ops),
                body_bytes_written=sum(b for _, _, b in ops))
     row["bytes_written_per_point"] = row["body_bytes_written"] / points
-    if profile:
+    if profile and ops:
         row["costliest"] = _profile(lambda s: long(model, params, s), (state,), ops, k, points)
     if pose is not None:
         # The solve alone, on the posed problem of the next step.
@@ -176,14 +181,13 @@ def measure(tess, case, dtype, method, iterations, profile, reference):
         solve_one = jax.jit(_posed_solver(scene, model, params, 1))
         per_iteration = (_median_seconds(solve_long, args) - _median_seconds(solve_one, args)) / iterations
         row["solve_ns_per_point_iteration"] = 1e9 * per_iteration / points
-        if reference and dtype == "float64":
-            fused = fused_reference(scene, model, params, posed, iterations)
-            if fused is not None:
-                want = solve_long(*args)[0]
-                scale = max(float(np.abs(np.asarray(w)).max()) for w in want)
-                row["reference_difference"] = max(float(np.abs(np.asarray(w) - g).max())
-                                                  for w, g in zip(want, fused[1])) / scale
-                row["reference_ns_per_point_iteration"] = 1e9 * fused[0] / points
+        if kernel != "xla":
+            xla = scene.replace(solver=dataclasses.replace(scene.solver, kernel="xla"))
+            want = jax.jit(_posed_solver(xla, model, params, iterations + 1))(*args)[0]
+            got = solve_long(*args)[0]
+            scale = max(float(np.abs(np.asarray(w)).max()) for w in want)
+            row["xla_difference"] = max(float(np.abs(np.asarray(w) - np.asarray(g)).max())
+                                        for w, g in zip(want, got)) / scale
     # The rest of a step (bonds, contact geometry, bookkeeping): a one-iteration step less
     # one iteration.
     row["s_per_step"] = step_s
@@ -192,18 +196,19 @@ def measure(tess, case, dtype, method, iterations, profile, reference):
     return row
 
 
-def measure_batch(tess, case, dtype, method, iterations, batch, profile):
+def measure_batch(tess, case, dtype, method, kernel, iterations, batch, profile):
     """The posed solve of ``batch`` members vmapped on one tessellation (an alpha or parameter
     sweep's shape: the model shared, each member's contact problem, velocities and warm start
     its own; here the same posed problem with its values scaled by 1 + 1e-3 m for member m,
     which the fixed-length loop's cost does not see) against the single solve, in one process:
     ns per member, point and iteration, and the batched loop body's operations and bytes
     written per member and point."""
-    scene, model, params, state, points = loaded(tess, case, dtype, method)
+    scene, model, params, state, points = loaded(tess, case, dtype, method, kernel)
     posed = jax.jit(pose, static_argnums=0)(scene, model, params, state)
     single = (posed.contacts, posed.v_free, posed.w_free, posed.inv_inertia, posed.start)
     members = jax.tree_util.tree_map(lambda x: jnp.stack([x * (1 + 1e-3 * m) for m in range(batch)]), single)
-    row = dict(n=tess.n_cells, case=case, dtype=dtype, method=method, contact_points=points, batch=batch)
+    row = dict(n=tess.n_cells, case=case, dtype=dtype, method=method, kernel=kernel, contact_points=points,
+               batch=batch)
     for label, args, wrap in (("single", single, lambda f: f), ("batch", members, jax.vmap)):
         long = jax.jit(wrap(_posed_solver(scene, model, params, iterations + 1)))
         one = jax.jit(wrap(_posed_solver(scene, model, params, 1)))
@@ -212,10 +217,10 @@ def measure_batch(tess, case, dtype, method, iterations, batch, profile):
         row[f"{label}_ns_per_member_point_iteration"] = 1e9 * per_iteration / (points * width)
         if label == "batch":
             compiled = long.lower(*args).compile()
-            ops = loop_body_ops(compiled.as_text())
+            ops = loop_body_ops(compiled.as_text()) if kernel == "xla" else []
             row.update(body_ops=len(ops), body_copies=sum(op == "copy" for _, op, _ in ops),
                        bytes_written_per_member_point=sum(b for _, _, b in ops) / (points * batch))
-            if profile:
+            if profile and ops:
                 row["costliest"] = _profile(compiled, args, ops, iterations + 1, points * batch)
     row["batch_over_single"] = row["batch_ns_per_member_point_iteration"] / row["single_ns_per_member_point_iteration"]
     return row
@@ -228,29 +233,31 @@ def _append(path, row):
 
 
 def _table(args, columns, measure_row, cells, extras=(None,)):
-    """Print a table: a row per size, case, dtype, method (and extra), ``measure_row(tess, case,
-    dtype, method, extra)`` giving the row and ``cells(row)`` its columns after the first five."""
-    head = ["N", "case", "dtype", "method", "contact points"] + columns
+    """Print a table: a row per size, case, dtype, method, kernel (and extra),
+    ``measure_row(tess, case, dtype, method, kernel, extra)`` giving the row and ``cells(row)``
+    its columns after the first six."""
+    head = ["N", "case", "dtype", "method", "kernel", "contact points"] + columns
     print("| " + " | ".join(head) + " |")
     print("|" + "---|" * len(head))
     for n in args.sizes:
         tess = jc.tessellate_cylinder(n, seed=args.seed)
-        for case, dtype, method, extra in itertools.product(args.cases, args.dtypes, args.methods, extras):
-            row = measure_row(tess, case, dtype, method, extra)
-            print(f"| {n} | {case} | {dtype} | {method} | {row['contact_points']} | {cells(row)} |", flush=True)
-            if args.profile:
+        for case, dtype, method, extra, kernel in itertools.product(args.cases, args.dtypes, args.methods, extras,
+                                                                    args.kernels):
+            row = measure_row(tess, case, dtype, method, kernel, extra)
+            print(f"| {n} | {case} | {dtype} | {method} | {kernel} | {row['contact_points']} | {cells(row)} |",
+                  flush=True)
+            if args.profile and "costliest" in row:
                 print("    costliest: " + ", ".join(f"{name} {ns:.2f} ns" for name, ns in row["costliest"]))
             _append(args.json, row)
 
 
 def _step_cells(row):
-    ref = (f"{row['reference_ns_per_point_iteration']:.1f} ({row['reference_difference']:.0e})"
-           if "reference_difference" in row else "")
+    diff = f"{row['xla_difference']:.0e}" if "xla_difference" in row else ""
     return (f"{row['ms_per_iteration']:.3f} | {row['ns_per_point_iteration']:.1f} / "
             f"{row.get('solve_ns_per_point_iteration', float('nan')):.1f} | "
             f"{row['body_ops']} ({row['body_fusions']}, {row['body_copies']}) | "
             f"{row['bytes_written_per_point']:.0f} | {row['s_per_step']:.3f} "
-            f"({row['iterations_per_step']}) | {100 * row['outside_solve']:.0f} % | {ref}")
+            f"({row['iterations_per_step']}) | {100 * row['outside_solve']:.0f} % | {diff}")
 
 
 def _batch_cells(row):
@@ -265,10 +272,10 @@ def main():
     ap.add_argument("--cases", nargs="+", default=["A", "B"])
     ap.add_argument("--dtypes", nargs="+", default=["float64", "float32"])
     ap.add_argument("--methods", nargs="+", default=["apgd"])
+    ap.add_argument("--kernels", nargs="+", default=["xla", "native"], help="Solver.kernel values to time")
     ap.add_argument("--iterations", type=int, default=100, help="K: the posed solve runs K + 1 iterations")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--profile", action="store_true", help="the five costliest loop-body operations")
-    ap.add_argument("--reference", action="store_true", help="the fused reference loop beside (numba, float64)")
     ap.add_argument("--batch", type=int, nargs="+", default=None,
                     help="instead: the posed solve of this many vmapped members against the single solve")
     ap.add_argument("--json", default=None, help="append one JSON line per row to this file")
@@ -279,13 +286,13 @@ def main():
             raise SystemExit("--batch needs dynamics.step.pose (the tree times whole steps only)")
         _table(args, ["batch", "ns per member, point and iteration: single / batched", "batched over single",
                       "batched loop body: ops (copies)", "bytes written per member and point"],
-               lambda t, c, d, m, b: measure_batch(t, c, d, m, args.iterations, b, args.profile), _batch_cells,
-               extras=args.batch)
+               lambda t, c, d, m, k, b: measure_batch(t, c, d, m, k, args.iterations, b, args.profile),
+               _batch_cells, extras=args.batch)
         return
     _table(args, ["ms per iteration", "ns per point and iteration (in a step / the solve alone)",
                   "loop-body ops (fusions, copies)", "bytes written per point and iteration",
-                  "s per step (iterations)", "outside the solve", "fused reference ns (difference)"],
-           lambda t, c, d, m, _: measure(t, c, d, m, args.iterations, args.profile, args.reference), _step_cells)
+                  "s per step (iterations)", "outside the solve", "difference from the XLA impulses"],
+           lambda t, c, d, m, k, _: measure(t, c, d, m, k, args.iterations, args.profile), _step_cells)
 
 
 if __name__ == "__main__":

@@ -18,6 +18,7 @@ _CASES = ("A", "B")
 _METHODS = ("jacobi", "apgd", "chebyshev")
 _DERIVATIVES = ("unrolled", "implicit")
 _RESTARTS = ("point", "global")
+_KERNELS = ("auto", "native", "xla")
 _DTYPES = ("float32", "float64")
 _GAP_UNITS = ("d", "zeta0")
 _POINTS = (1, 3, 4, 0)
@@ -113,6 +114,14 @@ class Solver:
             same method and iteration count, from the warm start's tangent: cheaper, and
             off by as much as the solve is from converged (``dynamics.solver``; benchmarks/RESULTS.md).
             The values are the same.
+        kernel: what runs the iterations on the CPU: ``"native"`` the fused C++ kernel
+            (``dynamics.kernel``: one pass over the rows per iteration, 2-3x faster than the
+            XLA program, the same iterates to round-off; built on first use with the host's
+            C++ compiler; APGD with the point restart or Jacobi, ``tol = 0``, float64, 1, 3
+            or 4 points per face), ``"xla"`` the JAX program, ``"auto"`` (default) the kernel
+            where it covers the scene and builds, else the JAX program (with a warning when it
+            does not build). Derivatives always pass through the JAX iterations, and other
+            platforms (GPU) always run the JAX program.
     """
 
     max_iter: int = 100
@@ -124,6 +133,7 @@ class Solver:
     delay: int = 5
     derivative: str = "unrolled"
     restart: str = "point"
+    kernel: str = "auto"
 
     def __post_init__(self):
         if self.method not in _METHODS:
@@ -132,6 +142,8 @@ class Solver:
             raise ValueError(f"solver derivative must be one of {_DERIVATIVES}, got {self.derivative!r}")
         if self.restart not in _RESTARTS:
             raise ValueError(f"solver restart must be one of {_RESTARTS}, got {self.restart!r}")
+        if self.kernel not in _KERNELS:
+            raise ValueError(f"solver kernel must be one of {_KERNELS}, got {self.kernel!r}")
         if self.relaxation is None:
             object.__setattr__(self, "relaxation", 1.9 if self.method == "jacobi" else 1.0)
         check_integer("solver max_iter", self.max_iter, 1)

@@ -28,7 +28,10 @@ ITERATIONS = 40
 def _posed(case, alpha_deg=60.0, steps=40, **scene_changes):
     tess = jc.tessellate_cylinder(30, seed=3)
     scene = jc.Scene.three_contacts(np.deg2rad(alpha_deg), case, **scene_changes)
-    model, params, _ = prepare(tess, scene)
+    params = jc.Params.for_case(case)
+    if not scene.wall_friction:
+        params = params.replace(mu_walls=0.0)
+    model, params, _ = prepare(tess, scene, params)
     state = initial_state(model, scene)
     # Load the grain for a while so that contacts are closed, sticking and slipping.
     state, _ = run_records(scene, model, params, state, 1, steps)
@@ -108,7 +111,7 @@ def _cone(x, mu):
 def reference_solve(scene, model, params, posed, method, iterations, restart="point", restarts=None):
     """The impulses after ``iterations`` of ``method`` ("jacobi" or "apgd", with its
     ``restart`` "point" or "global") from the warm start, computed on the dense operators
-    (the "gap" contact law); the iterations at which a global restart happened are appended
+    (either contact law); the iterations at which a global restart happened are appended
     to ``restarts``."""
     contacts = posed.contacts
     groups = _rows(model, contacts)
@@ -129,6 +132,12 @@ def reference_solve(scene, model, params, posed, method, iterations, restart="po
     compliance = [None if contacts.face_compliance is None else np.asarray(contacts.face_compliance).ravel(), None]
     start = [np.asarray(posed.start[0]).reshape(-1, b_ * k_), np.asarray(posed.start[1])] + [
         np.asarray(s) for s in posed.start[2:]]
+    if scene.contact_law == "velocity":
+        # Moreau's law: no bias; a point takes part where its free motion closes the gap.
+        u_free = [np.einsum("mpr,r->mp", h, v_free) + off for h, off in groups[:2]]
+        gaps = [np.asarray(contacts.face_gap).ravel(), np.asarray(contacts.wall_gap)]
+        mask = [mask[j] & (gaps[j] + theta_dt * u_free[j][0] <= 0) for j in range(2)]
+        gap_bias = [0.0, 0.0]
     start = [np.where(mask[j], start[j], 0.0) for j in range(2)] + start[2:]
 
     def jacobi_map(imp):
@@ -175,21 +184,31 @@ def reference_solve(scene, model, params, posed, method, iterations, restart="po
     return p
 
 
-@pytest.mark.parametrize("case, method, changes, restart", [
+_POINT_RESTART = [
     ("B", "apgd", {}, "point"),
     ("B", "jacobi", {}, "point"),
     ("A", "apgd", {}, "point"),  # implicit dashpots: the bond rows of the same solve
     ("A", "jacobi", {"bond_damping": "explicit"}, "point"),
     ("B", "apgd", {"contact_stiffness": 5.0}, "point"),
+    ("B", "apgd", {"contact_law": "velocity"}, "point"),
+    ("A", "apgd", {"points_per_face": 1, "wall_friction": False}, "point"),
+]
+
+
+# Both kernels (``Solver.kernel``): the XLA program and the fused C++ one; the kernel runs the
+# point restart only (the global restart is refused: tests/test_solver_kernel.py).
+@pytest.mark.parametrize("case, method, changes, restart, kernel", [
+    *[(*row, "xla") for row in _POINT_RESTART],
+    *[(*row, "native") for row in _POINT_RESTART],
     # Restarts of the whole vector come late (the first at iteration 383 here; none in 1500
     # iterations of the rigid problem at this size): compared over 400 iterations.
-    ("B", "apgd", {"contact_stiffness": 5.0}, "global"),
+    ("B", "apgd", {"contact_stiffness": 5.0}, "global", "xla"),
 ])
-def test_solver_iterates_match_the_dense_reference(case, method, changes, restart):
+def test_solver_iterates_match_the_dense_reference(case, method, changes, restart, kernel):
     scene, model, params, posed = _posed(case, **changes)
     iterations = 400 if restart == "global" else ITERATIONS
     scene = scene.replace(solver=dataclasses.replace(scene.solver, method=method, max_iter=iterations, tol=0.0,
-                                                     restart=restart))
+                                                     restart=restart, kernel=kernel))
     solve = jax.jit(lambda *a: solve_contacts(*a[:3], scene, *a[3:], model.dt)[0])
     got = solve(model, posed.contacts, params, posed.v_free, posed.w_free, posed.inv_inertia, posed.start)
     restarts = []

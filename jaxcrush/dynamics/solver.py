@@ -31,6 +31,10 @@ and differentiates), with ``tol = 0`` it computes no stopping test at all. The i
 count and the last relative impulse change are returned. APGD and Chebyshev accelerate it
 (see ``_method``).
 
+The iterations run as the XLA program of this module or, on the CPU, as one fused kernel
+(``Solver.kernel``, ``dynamics.kernel``) that computes the same iterates to round-off; the
+kernel gives values only, derivatives always pass through this module's iterations.
+
 Derivatives (``Solver.derivative``): ``"unrolled"`` differentiates the iterations;
 ``"implicit"`` (``_implicit``) the solution P of the fixed-point equation P = J(P, theta) of
 the projected Jacobi map J, whatever method found it: ``dP = J_P dP + J_theta dtheta``, with
@@ -44,7 +48,10 @@ import jax.numpy as jnp
 from jax.ad_checkpoint import checkpoint_name
 import numpy as np
 
-from . import vec
+import functools
+import warnings
+
+from . import kernel, vec
 from .contacts import impulses_to_cells, relative_velocities
 
 __all__ = ["solve_contacts", "SOLUTION_NAME"]
@@ -216,6 +223,49 @@ def _iterate(scene, data, start, remat):
     return new["p"], jnp.asarray(scene.solver.max_iter, jnp.int32), residual(new, state)
 
 
+@functools.lru_cache(maxsize=None)
+def _warn_unbuilt(why):
+    warnings.warn(f"the fused contact kernel is not available ({why}); the solve runs as the XLA program "
+                  "(Solver(kernel='xla') silences this)", RuntimeWarning, stacklevel=4)
+
+
+def _uses_kernel(scene, contacts) -> bool:
+    """Whether the CPU runs this solve by the fused kernel (``Solver.kernel``); raises where
+    ``kernel="native"`` cannot."""
+    choice = scene.solver.kernel
+    if choice == "xla":
+        return False
+    ok, why = kernel.available(scene, contacts)
+    if not ok and choice == "native":
+        raise kernel.KernelUnavailable(f"Solver(kernel='native') cannot run this solve: {why}")
+    if not ok and kernel.unsupported(scene) is None:
+        _warn_unbuilt(why)
+    return ok
+
+
+def _values(scene, data, start):
+    """``(impulses, iterations, residual)`` of the solve without derivatives: by the fused
+    kernel where the scene uses it and the program runs on the CPU, else by ``_iterate``."""
+    if not _uses_kernel(scene, data["contacts"]):
+        return _iterate(scene, data, start, False)
+    return jax.lax.platform_dependent(data, start, cpu=lambda d, s: kernel.solve(scene, d, s, _velocities),
+                                      default=lambda d, s: _iterate(scene, d, s, False))
+
+
+def _unrolled(scene, remat):
+    """``_iterate`` with the unrolled derivative, its values by ``_values``: the tangents (and
+    a reverse pass) differentiate the XLA iterations, which give the same values."""
+    @jax.custom_jvp
+    def solve(data, start):
+        return _values(scene, data, start)
+
+    @solve.defjvp
+    def solve_jvp(primals, tangents):
+        return jax.jvp(lambda d, s: _iterate(scene, d, s, remat), primals, tangents)
+
+    return solve
+
+
 def _implicit(scene):
     """``_iterate`` with the derivative ``Solver(derivative="implicit")``: the tangent of the
     impulses solves the linearised fixed-point equation at the solve's last iterate P,
@@ -228,13 +278,13 @@ def _implicit(scene):
     (or cotangents) through the iterations, only once per step."""
     @jax.custom_jvp
     def solve(data, start):
-        return _iterate(scene, data, start, False)
+        return _values(scene, data, start)
 
     @solve.defjvp
     def solve_jvp(primals, tangents):
         data, start = primals
         d_data, d_start = tangents
-        impulses, iters, res = _iterate(scene, data, start, False)
+        impulses, iters, res = _values(scene, data, start)
         # Named so that a checkpointed step can keep the solution: its backward pass then
         # reruns the step without the iterations (the tangent below needs only P).
         impulses = tuple(checkpoint_name(i, SOLUTION_NAME) for i in impulses)
@@ -285,6 +335,8 @@ def solve_contacts(model, contacts, params, scene, v_free, w_free, inv_inertia, 
     start = (jnp.where(face_active, start[0], 0.0), jnp.where(wall_active, start[1], 0.0)) + tuple(start[2:])
     if scene.solver.derivative == "implicit":
         impulses, iters, res = _implicit(scene)(data, start)
+    elif _uses_kernel(scene, contacts):
+        impulses, iters, res = _unrolled(scene, remat)(data, start)
     else:
         impulses, iters, res = _iterate(scene, data, start, remat)
     v6 = _velocities(data, impulses)

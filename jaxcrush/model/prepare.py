@@ -13,6 +13,7 @@ from .._checks import check_real
 from .._params import Params
 from .._scene import Scene
 from ..grain.tessellation import Tessellation
+from ..dynamics import kernel
 from ..dynamics.contacts import point_compliance
 from .build import build_model, to_device
 from .stability import jacobi_lambda_max, stability_limit
@@ -66,6 +67,9 @@ def check_inputs(tessellation, scene, params) -> None:
         raise ValueError(f"scene must be a Scene (jc.Scene.diametral, ...), got {type(scene).__name__}")
     if params is not None and not isinstance(params, Params):
         raise ValueError(f"params must be a Params or None (the case's), got {type(params).__name__}")
+    if scene.solver.kernel == "native" and kernel.unsupported(scene) is not None:
+        raise ValueError(f"Solver(kernel='native') does not run this scene's {kernel.unsupported(scene)}; "
+                         "use kernel='auto' (the XLA program where the kernel does not apply) or 'xla'")
 
 
 def host_model(tessellation, scene, params=None):
