@@ -31,7 +31,7 @@ namespace {
 
 constexpr int L = 8;  // rows per block: the SIMD lanes (two AVX2 vectors of doubles)
 
-inline void cone(double xn, double xt, double xs, double mu, double &n0, double &n1, double &n2) {
+__attribute__((always_inline)) inline void cone(double xn, double xt, double xs, double mu, double &n0, double &n1, double &n2) {
   const double nt = std::sqrt(xt * xt + xs * xs);
   const bool pos = nt > 0;
   const bool inside = nt <= mu * xn;
@@ -43,6 +43,36 @@ inline void cone(double xn, double xt, double xs, double mu, double &n0, double 
   n0 = inside ? xn : (polar ? 0.0 : side);
   n1 = scale * xt;
   n2 = scale * xs;
+}
+
+// One point's projected step from its extrapolated impulse y and relative velocity u (un: its
+// normal row's, with the bias and the compliance), onto {n >= 0} (M = 1) or the friction cone
+// (M = 3), masked by live; then APGD's extrapolation with the per-point restart: n the new
+// projected impulse, y the new extrapolated one (in place); p is the last projected impulse.
+template <int M>
+__attribute__((always_inline)) inline void point_step(double (&y)[M], const double (&p)[M], const double (&u)[M], double un, double r, double mu,
+                       bool live, double beta, double (&n)[M]) {
+  if (M == 3) {
+    const double slip = std::sqrt(u[1] * u[1] + u[2] * u[2]);
+    double n0, n1, n2;  // scalars: references into n would keep it in memory (no SIMD)
+    cone(y[0] - r * (un + mu * slip), y[M - 2] - r * u[M - 2], y[M - 1] - r * u[M - 1], mu, n0, n1, n2);
+    n[0] = n0;
+    n[M - 2] = n1;
+    n[M - 1] = n2;
+  } else {
+    const double x = y[0] - r * un;
+    n[0] = x < 0.0 ? 0.0 : x;
+  }
+  double turn = 0.0;
+#pragma GCC unroll 3
+  for (int m = 0; m < M; ++m) {
+    n[m] = live ? n[m] : 0.0;
+    const double tm = (y[m] - n[m]) * (n[m] - p[m]);
+    turn = m == 0 ? tm : turn + tm;
+  }
+  const double g = turn > 0 ? 0.0 : beta;
+#pragma GCC unroll 3
+  for (int m = 0; m < M; ++m) y[m] = n[m] + g * (n[m] - p[m]);
 }
 
 template <int MF, int K, int ND, bool COMP>
@@ -120,30 +150,12 @@ void faces(const Sizes &S, const int32_t *__restrict__ p, const int32_t *__restr
         }
         double un = u[0] + G[(F::BIAS + j) * L + l];
         if (COMP) un = un + G[(F::CMP + j) * L + l] * yv[0];
-        const double r = G[(F::RHO + j) * L + l];
-        if (MF == 3) {
-          const double slip = std::sqrt(u[1] * u[1] + u[2] * u[2]);
-          cone(yv[0] - r * (un + mu * slip), yv[1] - r * u[1], yv[2] - r * u[2], mu, nn[0], nn[1], nn[2]);
-        } else {
-          const double x = yv[0] - r * un;
-          nn[0] = x < 0.0 ? 0.0 : x;
-        }
-        const bool live = G[(F::ACT + j) * L + l] != 0.0;
-        double turn = 0.0;
+        point_step<MF>(yv, pp, u, un, G[(F::RHO + j) * L + l], mu, G[(F::ACT + j) * L + l] != 0.0, beta, nn);
 #pragma GCC unroll 3
         for (int m = 0; m < MF; ++m) {
-          nn[m] = live ? nn[m] : 0.0;
-          const double tm = (yv[m] - nn[m]) * (nn[m] - pp[m]);
-          turn = m == 0 ? tm : turn + tm;
-        }
-        const double g = turn > 0 ? 0.0 : beta;
-#pragma GCC unroll 3
-        for (int m = 0; m < MF; ++m) {
-          const double ym = nn[m] + g * (nn[m] - pp[m]);
           if (LAST) DY[(m * K + j) * L + l] = nn[m] - pp[m];
-          Y[(m * K + j) * L + l] = ym;
+          Y[(m * K + j) * L + l] = yv[m];
           P[(m * K + j) * L + l] = nn[m];
-          yv[m] = ym;
         }
 #pragma GCC unroll 3
         for (int i = 0; i < 3; ++i) {
@@ -249,30 +261,12 @@ void walls(const Sizes &S, const int32_t *__restrict__ wc, const double *__restr
       }
       u[0] = u[0] - G[W::SPEED * L + l];
       const double un = u[0] + G[W::BIAS * L + l];
-      const double r = G[W::RHO * L + l], mu = G[W::MU * L + l];
-      if (MW == 3) {
-        const double slip = std::sqrt(u[1] * u[1] + u[2] * u[2]);
-        cone(yv[0] - r * (un + mu * slip), yv[1] - r * u[1], yv[2] - r * u[2], mu, nn[0], nn[1], nn[2]);
-      } else {
-        const double x = yv[0] - r * un;
-        nn[0] = x < 0.0 ? 0.0 : x;
-      }
-      const bool live = G[W::ACT * L + l] != 0.0;
-      double turn = 0.0;
+      point_step<MW>(yv, pp, u, un, G[W::RHO * L + l], G[W::MU * L + l], G[W::ACT * L + l] != 0.0, beta, nn);
 #pragma GCC unroll 3
       for (int m = 0; m < MW; ++m) {
-        nn[m] = live ? nn[m] : 0.0;
-        const double tm = (yv[m] - nn[m]) * (nn[m] - pp[m]);
-        turn = m == 0 ? tm : turn + tm;
-      }
-      const double g = turn > 0 ? 0.0 : beta;
-#pragma GCC unroll 3
-      for (int m = 0; m < MW; ++m) {
-        const double ym = nn[m] + g * (nn[m] - pp[m]);
         if (LAST) DY[m * L + l] = nn[m] - pp[m];
-        Y[m * L + l] = ym;
+        Y[m * L + l] = yv[m];
         P[m * L + l] = nn[m];
-        yv[m] = ym;
       }
 #pragma GCC unroll 3
       for (int i = 0; i < 3; ++i) {
