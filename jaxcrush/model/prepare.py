@@ -67,8 +67,8 @@ def check_inputs(tessellation, scene, params) -> None:
         raise ValueError(f"scene must be a Scene (jc.Scene.diametral, ...), got {type(scene).__name__}")
     if params is not None and not isinstance(params, Params):
         raise ValueError(f"params must be a Params or None (the case's), got {type(params).__name__}")
-    if scene.solver.kernel == "native" and kernel.unsupported(scene) is not None:
-        raise ValueError(f"Solver(kernel='native') does not run this scene's {kernel.unsupported(scene)}; "
+    if scene.solver.kernel == "native" and (why := kernel.unsupported(scene)) is not None:
+        raise ValueError(f"Solver(kernel='native') does not run this scene's {why}; "
                          "use kernel='auto' (the XLA program where the kernel does not apply) or 'xla'")
 
 
