@@ -2,9 +2,12 @@
 
     python benchmarks/ensemble.py [--cells 500 2000] [--batches 1 2 4 8 16 32] [--members 8]
                                   [--steps 400] [--configs NAME ...] [--json out.jsonl]
+                                  [--case A] [--alpha-sweep] [--kernel auto]
 
-Every configuration runs the same ``--members`` diametral members (seeds 0, 1, ...) for at
-least ``--steps`` steps each (no stop criterion; runs end at the first chunk boundary past it,
+Every configuration runs the same ``--members`` members for at least ``--steps`` steps each:
+diametral members on the replicate tessellations of seeds 0, 1, ..., or with ``--alpha-sweep``
+an alpha sweep on one tessellation (seed 0; three contacts, alpha spread evenly over 0-60 deg),
+of ``--case``, the solve's iterations run by ``--kernel`` (``Solver.kernel``), each (no stop criterion; runs end at the first chunk boundary past it,
 the same in every configuration, so every configuration does the same work) in a fresh
 process, and reports run time without compilation and the steps each member took:
 
@@ -27,8 +30,10 @@ members/hour = members / run time x 3600, and the speed-up over ``pinned``.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import functools
 import json
+import math
 import os
 import subprocess
 import sys
@@ -48,8 +53,16 @@ def worker(args) -> None:
                                    process_id=args.process_id)
     import jaxcrush as jc
 
-    members = [jc.Member(jc.tessellate_cylinder(args.cells, seed=s), jc.Scene.diametral("A"))
-               for s in range(args.first, args.first + args.count)]
+    picked = range(args.first, args.first + args.count)
+    if args.alpha_sweep:
+        tess = jc.tessellate_cylinder(args.cells, seed=0)
+        scenes = [jc.Scene.three_contacts(math.radians(60.0 * k / max(1, args.members - 1)), args.case)
+                  for k in picked]
+        members = [jc.Member(tess, s) for s in scenes]
+    else:
+        members = [jc.Member(jc.tessellate_cylinder(args.cells, seed=s), jc.Scene.diametral(args.case)) for s in picked]
+    members = [dataclasses.replace(m, scene=dataclasses.replace(
+        m.scene, solver=dataclasses.replace(m.scene.solver, kernel=args.kernel))) for m in members]
     t0 = time.perf_counter()
     results = jc.simulate_ensemble(members, batch_size=args.batch, max_displacement=1.0, stop_after_peak=None,
                                    max_steps=args.steps, records_per_chunk=args.records_per_chunk, progress=False,
@@ -59,8 +72,8 @@ def worker(args) -> None:
     print(json.dumps({"run_s": total - compile_s, "compile_s": compile_s, "steps": [r.steps for r in results]}))
 
 
-def launch(cells, count, first, batch, devices, steps, records, core=None, port=0, process_id=0, processes=1):
-    cmd = [sys.executable, os.path.abspath(__file__), "--worker", "--cells", str(cells), "--count", str(count),
+def launch(cells, count, first, batch, devices, steps, records, scenes, core=None, port=0, process_id=0, processes=1):
+    cmd = [sys.executable, os.path.abspath(__file__), "--worker", "--cells", str(cells), "--count", str(count), *scenes,
            "--first", str(first), "--batch", str(batch), "--devices", str(devices), "--steps", str(steps),
            "--port", str(port), "--process-id", str(process_id), "--records-per-chunk", str(records),
            "--processes", str(processes)]
@@ -94,6 +107,10 @@ def main():
     ap.add_argument("--records-per-chunk", type=int, default=5,
                     help="records per chunk: the runs end at the first chunk boundary past --steps")
     ap.add_argument("--json", default=None)
+    ap.add_argument("--case", choices=("A", "B"), default="A")
+    ap.add_argument("--alpha-sweep", action="store_true",
+                    help="members: an alpha sweep on one tessellation instead of replicate tessellations")
+    ap.add_argument("--kernel", choices=("auto", "native", "xla"), default="auto", help="Solver.kernel")
     args = ap.parse_args()
     if args.worker:
         args.cells = args.cells[0]
@@ -102,12 +119,14 @@ def main():
     from _machine import describe_machine
 
     print(describe_machine())
-    print(f"{args.members} members, >= {args.steps} steps each ({args.records_per_chunk} records per chunk); "
-          "run time without compilation")
+    kind = "an alpha sweep on one tessellation" if args.alpha_sweep else "diametral, one tessellation each"
+    print(f"{args.members} members ({kind}, case {args.case}, kernel {args.kernel}), >= {args.steps} steps each "
+          f"({args.records_per_chunk} records per chunk); run time without compilation")
     print("| N | configuration | steps/member | run s | compile s | members/hour | x pinned |")
     print("|---|---|---|---|---|---|---|")
     m, s = args.members, args.steps
-    start = functools.partial(launch, records=args.records_per_chunk)
+    scenes = ["--members", str(m), "--case", args.case, "--kernel", args.kernel] + (["--alpha-sweep"] if args.alpha_sweep else [])
+    start = functools.partial(launch, records=args.records_per_chunk, scenes=scenes)
     for n in args.cells:
         configs = [("pinned", lambda: [start(n, m, 0, 1, 1, s, core=0)])]
         for b in args.batches:
@@ -136,8 +155,9 @@ def main():
                   f"| {rate / base:.2f} |", flush=True)
             if args.json:
                 with open(args.json, "a") as f:
-                    f.write(json.dumps({"n": n, "config": name, **out, "members_per_hour": rate,
-                                        "members": m}) + "\n")
+                    f.write(json.dumps({"n": n, "config": name, **out, "members_per_hour": rate, "members": m,
+                                        "case": args.case, "alpha_sweep": args.alpha_sweep,
+                                        "kernel": args.kernel}) + "\n")
 
 
 if __name__ == "__main__":

@@ -3,11 +3,12 @@ compiled loop does per iteration, and the share of a step outside the solve.
 
     python benchmarks/solver_cost.py [--sizes 500 2000 5000] [--cases A B]
                                      [--dtypes float64 float32] [--methods apgd jacobi]
-                                     [--kernels xla native] [--iterations 100] [--profile]
-                                     [--json out.jsonl] [--batch 2 8]
+                                     [--kernels xla native] [--coefficients float64 float32]
+                                     [--iterations 100] [--profile] [--json out.jsonl] [--batch 2 8]
 
 For each size, case, dtype, method and kernel (``Solver.kernel``: the XLA program or the fused
-C++ kernel, each row measured in the same process): the three-contact scene (alpha = 60 deg, the case's
+C++ kernel, each row measured in the same process) and precision of the rows' coefficients
+(``Solver.coefficients``): the three-contact scene (alpha = 60 deg, the case's
 default damping and solver) is loaded for 50 steps (50 iterations each) so that contacts are
 closed, sticking and slipping; then one step at the scene's iteration count against one with
 a single iteration, compiled apart, medians: the difference over the count less one is one
@@ -19,8 +20,9 @@ the posed problem of the next step. From the optimised HLO of the step: the oper
 copies, scatters: one pass over memory each) and the bytes they write per iteration.
 ``--profile`` adds the five costliest operations of the body (XLA's own per-operation timings,
 ``jax.profiler``; the XLA program only: the kernel is one custom call). For the kernel, the
-largest difference of its impulses from the XLA program's on the posed problem, relative to the
-largest impulse. The step at the
+largest difference of its impulses from the XLA program's (same coefficients) on the posed
+problem, relative to the largest impulse; with float32 coefficients also the difference from the
+same kernel's solve with float64 coefficients. The step at the
 default count gives the s per step, and the one-iteration step less one iteration the share of
 a step outside the solve.
 ``--batch B...`` instead times the posed solve of B members vmapped over one tessellation
@@ -121,14 +123,19 @@ def _profile(f, args, ops, iterations, points):
     return [(name, t / 3 / iterations / points) for name, t in total.most_common(5)]
 
 
-def loaded(tess, case, dtype, method, kernel="xla"):
+def loaded(tess, case, dtype, method, kernel="xla", coefficients="float64"):
     """``(scene, model, params, state, points)``: the scene after its loading steps (with the
-    XLA program), its solver set to ``kernel`` where the tree has ``Solver.kernel``."""
+    XLA program), its solver set to ``kernel`` where the tree has ``Solver.kernel`` (and to
+    ``coefficients`` where it has ``Solver.coefficients``)."""
     scene = jc.Scene.three_contacts(np.deg2rad(ALPHA_DEG), case, dtype=dtype)
     scene = scene.replace(solver=dataclasses.replace(scene.solver, method=method))
     use = {"kernel": kernel} if hasattr(scene.solver, "kernel") else {}
     if not use and kernel != "xla":
         raise SystemExit(f"kernel {kernel!r}: this tree has no Solver.kernel")
+    if hasattr(scene.solver, "coefficients"):
+        use["coefficients"] = coefficients
+    elif coefficients != "float64":
+        raise SystemExit(f"coefficients {coefficients!r}: this tree has no Solver.coefficients")
     model, params, _ = prepare(tess, scene)
     params = jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.dtype(dtype)), params)
     state = initial_state(model, scene)
@@ -149,8 +156,8 @@ def _posed_solver(scene, model, params, k):
     return lambda c, vf, wf, ii, st: solve_contacts(model, c, params, sc, vf, wf, ii, st, model.dt)
 
 
-def measure(tess, case, dtype, method, kernel, iterations, profile):
-    scene, model, params, state, points = loaded(tess, case, dtype, method, kernel)
+def measure(tess, case, dtype, method, kernel, coefficients, iterations, profile):
+    scene, model, params, state, points = loaded(tess, case, dtype, method, kernel, coefficients)
 
     def one_step(k):
         return run_records.lower(_with_iterations(scene, k), model, params, state, 1, 1).compile()
@@ -165,7 +172,8 @@ def measure(tess, case, dtype, method, kernel, iterations, profile):
     step_s, one_s = step_seconds(long, repeats=3), step_seconds(one_step(1))
     per_step_iteration = (step_s - one_s) / (k - 1)
     ops = loop_body_ops(long.as_text()) if kernel == "xla" else []
-    row = dict(n=tess.n_cells, case=case, dtype=dtype, method=method, kernel=kernel, contact_points=points,
+    row = dict(n=tess.n_cells, case=case, dtype=dtype, method=method, kernel=kernel, coefficients=coefficients,
+               contact_points=points,
                ms_per_iteration=1e3 * per_step_iteration, ns_per_point_iteration=1e9 * per_step_iteration / points,
                body_ops=len(ops), body_fusions=sum(op == "fusion" for _, op, _ in ops),
                body_copies=sum(op == "copy" for _, op, _ in ops),
@@ -181,13 +189,18 @@ def measure(tess, case, dtype, method, kernel, iterations, profile):
         solve_one = jax.jit(_posed_solver(scene, model, params, 1))
         per_iteration = (_median_seconds(solve_long, args) - _median_seconds(solve_one, args)) / iterations
         row["solve_ns_per_point_iteration"] = 1e9 * per_iteration / points
-        if kernel != "xla":
-            xla = scene.replace(solver=dataclasses.replace(scene.solver, kernel="xla"))
-            want = jax.jit(_posed_solver(xla, model, params, iterations + 1))(*args)[0]
-            got = solve_long(*args)[0]
+        got = solve_long(*args)[0]
+
+        def difference(**change):
+            other = scene.replace(solver=dataclasses.replace(scene.solver, **change))
+            want = jax.jit(_posed_solver(other, model, params, iterations + 1))(*args)[0]
             scale = max(float(np.abs(np.asarray(w)).max()) for w in want)
-            row["xla_difference"] = max(float(np.abs(np.asarray(w) - np.asarray(g)).max())
-                                        for w, g in zip(want, got)) / scale
+            return max(float(np.abs(np.asarray(w) - np.asarray(g)).max()) for w, g in zip(want, got)) / scale
+
+        if kernel != "xla":
+            row["xla_difference"] = difference(kernel="xla")
+        if coefficients != "float64":
+            row["float64_difference"] = difference(coefficients="float64")
     # The rest of a step (bonds, contact geometry, bookkeeping): a one-iteration step less
     # one iteration.
     row["s_per_step"] = step_s
@@ -196,19 +209,19 @@ def measure(tess, case, dtype, method, kernel, iterations, profile):
     return row
 
 
-def measure_batch(tess, case, dtype, method, kernel, iterations, batch, profile):
+def measure_batch(tess, case, dtype, method, kernel, coefficients, iterations, batch, profile):
     """The posed solve of ``batch`` members vmapped on one tessellation (an alpha or parameter
     sweep's shape: the model shared, each member's contact problem, velocities and warm start
     its own; here the same posed problem with its values scaled by 1 + 1e-3 m for member m,
     which the fixed-length loop's cost does not see) against the single solve, in one process:
     ns per member, point and iteration, and the batched loop body's operations and bytes
     written per member and point."""
-    scene, model, params, state, points = loaded(tess, case, dtype, method, kernel)
+    scene, model, params, state, points = loaded(tess, case, dtype, method, kernel, coefficients)
     posed = jax.jit(pose, static_argnums=0)(scene, model, params, state)
     single = (posed.contacts, posed.v_free, posed.w_free, posed.inv_inertia, posed.start)
     members = jax.tree_util.tree_map(lambda x: jnp.stack([x * (1 + 1e-3 * m) for m in range(batch)]), single)
-    row = dict(n=tess.n_cells, case=case, dtype=dtype, method=method, kernel=kernel, contact_points=points,
-               batch=batch)
+    row = dict(n=tess.n_cells, case=case, dtype=dtype, method=method, kernel=kernel, coefficients=coefficients,
+               contact_points=points, batch=batch)
     for label, args, wrap in (("single", single, lambda f: f), ("batch", members, jax.vmap)):
         long = jax.jit(wrap(_posed_solver(scene, model, params, iterations + 1)))
         one = jax.jit(wrap(_posed_solver(scene, model, params, 1)))
@@ -233,19 +246,19 @@ def _append(path, row):
 
 
 def _table(args, columns, measure_row, cells, extras=(None,)):
-    """Print a table: a row per size, case, dtype, method, kernel (and extra),
-    ``measure_row(tess, case, dtype, method, kernel, extra)`` giving the row and ``cells(row)``
-    its columns after the first six."""
-    head = ["N", "case", "dtype", "method", "kernel", "contact points"] + columns
+    """Print a table: a row per size, case, dtype, method, kernel, coefficients (and extra),
+    ``measure_row(tess, case, dtype, method, kernel, coefficients, extra)`` giving the row and
+    ``cells(row)`` its columns after the first seven."""
+    head = ["N", "case", "dtype", "method", "kernel", "coefficients", "contact points"] + columns
     print("| " + " | ".join(head) + " |")
     print("|" + "---|" * len(head))
     for n in args.sizes:
         tess = jc.tessellate_cylinder(n, seed=args.seed)
-        for case, dtype, method, extra, kernel in itertools.product(args.cases, args.dtypes, args.methods, extras,
-                                                                    args.kernels):
-            row = measure_row(tess, case, dtype, method, kernel, extra)
-            print(f"| {n} | {case} | {dtype} | {method} | {kernel} | {row['contact_points']} | {cells(row)} |",
-                  flush=True)
+        for case, dtype, method, extra, kernel, coefficients in itertools.product(
+                args.cases, args.dtypes, args.methods, extras, args.kernels, args.coefficients):
+            row = measure_row(tess, case, dtype, method, kernel, coefficients, extra)
+            print(f"| {n} | {case} | {dtype} | {method} | {kernel} | {coefficients} | {row['contact_points']} "
+                  f"| {cells(row)} |", flush=True)
             if args.profile and "costliest" in row:
                 print("    costliest: " + ", ".join(f"{name} {ns:.2f} ns" for name, ns in row["costliest"]))
             _append(args.json, row)
@@ -253,6 +266,8 @@ def _table(args, columns, measure_row, cells, extras=(None,)):
 
 def _step_cells(row):
     diff = f"{row['xla_difference']:.0e}" if "xla_difference" in row else ""
+    if "float64_difference" in row:
+        diff += f" (from float64 coefficients {row['float64_difference']:.0e})"
     return (f"{row['ms_per_iteration']:.3f} | {row['ns_per_point_iteration']:.1f} / "
             f"{row.get('solve_ns_per_point_iteration', float('nan')):.1f} | "
             f"{row['body_ops']} ({row['body_fusions']}, {row['body_copies']}) | "
@@ -273,6 +288,8 @@ def main():
     ap.add_argument("--dtypes", nargs="+", default=["float64", "float32"])
     ap.add_argument("--methods", nargs="+", default=["apgd"])
     ap.add_argument("--kernels", nargs="+", default=["xla", "native"], help="Solver.kernel values to time")
+    ap.add_argument("--coefficients", nargs="+", default=["float64"], choices=("float64", "float32"),
+                    help="Solver.coefficients values to time")
     ap.add_argument("--iterations", type=int, default=100, help="K: the posed solve runs K + 1 iterations")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--profile", action="store_true", help="the five costliest loop-body operations")
@@ -286,13 +303,13 @@ def main():
             raise SystemExit("--batch needs dynamics.step.pose (the tree times whole steps only)")
         _table(args, ["batch", "ns per member, point and iteration: single / batched", "batched over single",
                       "batched loop body: ops (copies)", "bytes written per member and point"],
-               lambda t, c, d, m, k, b: measure_batch(t, c, d, m, k, args.iterations, b, args.profile),
+               lambda t, c, d, m, k, f, b: measure_batch(t, c, d, m, k, f, args.iterations, b, args.profile),
                _batch_cells, extras=args.batch)
         return
     _table(args, ["ms per iteration", "ns per point and iteration (in a step / the solve alone)",
                   "loop-body ops (fusions, copies)", "bytes written per point and iteration",
                   "s per step (iterations)", "outside the solve", "difference from the XLA impulses"],
-           lambda t, c, d, m, k, _: measure(t, c, d, m, k, args.iterations, args.profile), _step_cells)
+           lambda t, c, d, m, k, f, _: measure(t, c, d, m, k, f, args.iterations, args.profile), _step_cells)
 
 
 if __name__ == "__main__":

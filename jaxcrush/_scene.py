@@ -19,6 +19,7 @@ _METHODS = ("jacobi", "apgd", "chebyshev")
 _DERIVATIVES = ("unrolled", "implicit")
 _RESTARTS = ("point", "global")
 _KERNELS = ("auto", "native", "xla")
+_COEFFICIENTS = ("float64", "float32")
 _DTYPES = ("float32", "float64")
 _GAP_UNITS = ("d", "zeta0")
 _POINTS = (1, 3, 4, 0)
@@ -122,6 +123,16 @@ class Solver:
             where it covers the scene and builds, else the JAX program (with a warning when it
             does not build). Derivatives always pass through the JAX iterations, and other
             platforms (GPU) always run the JAX program.
+        coefficients: the precision of the contact rows' coefficients in the solve (their
+            frames and arms, biases, step sizes, compliances, the dashpot rows' terms):
+            ``"float64"`` (default) as the step computed them, in the scene's dtype;
+            ``"float32"`` rounded to float32 (relative 6e-8) for the whole solve, while the
+            impulses, the velocities and every product and sum stay in the scene's dtype: the
+            solve is then that of a problem within 6e-8 of the step's, on every kernel and
+            platform, and the fused kernel stores its rows in half the bytes, which is what
+            it costs where the rows stream from memory (N >= 2000 on one CPU core; the
+            speed-up and how far the results move: benchmarks/RESULTS.md). A deviation for
+            speed, off by default.
     """
 
     max_iter: int = 100
@@ -134,6 +145,7 @@ class Solver:
     derivative: str = "unrolled"
     restart: str = "point"
     kernel: str = "auto"
+    coefficients: str = "float64"
 
     def __post_init__(self):
         if self.method not in _METHODS:
@@ -144,6 +156,8 @@ class Solver:
             raise ValueError(f"solver restart must be one of {_RESTARTS}, got {self.restart!r}")
         if self.kernel not in _KERNELS:
             raise ValueError(f"solver kernel must be one of {_KERNELS}, got {self.kernel!r}")
+        if self.coefficients not in _COEFFICIENTS:
+            raise ValueError(f"solver coefficients must be one of {_COEFFICIENTS}, got {self.coefficients!r}")
         if self.relaxation is None:
             object.__setattr__(self, "relaxation", 1.9 if self.method == "jacobi" else 1.0)
         check_integer("solver max_iter", self.max_iter, 1)

@@ -258,7 +258,8 @@ def _cmd_reproduce(args) -> int:
     # session's end) resumes where it stopped; the partial file goes once the report is written.
     partial = pathlib.Path(args.out) / PARTIAL_STUDY
     planned = Study(cells=args.cells, replicates=args.replicates, alphas=alphas, sizes=sizes, runs=[], wall_time=0.0,
-                    cases=cases, max_displacement=args.max_displacement, bond_damping=args.bond_damping)
+                    cases=cases, max_displacement=args.max_displacement, bond_damping=args.bond_damping,
+                    coefficients=args.coefficients)
     before = None
     if partial.exists():
         if not args.resume:
@@ -284,7 +285,8 @@ def _cmd_reproduce(args) -> int:
     try:
         study = run_study(args.cells, args.replicates, alphas=alphas, sizes=sizes, cases=cases,
                           batch_size=args.batch_size, max_displacement=args.max_displacement,
-                          bond_damping=args.bond_damping, processes=_layout(args), previous=kept.copy(),
+                          bond_damping=args.bond_damping, coefficients=args.coefficients, processes=_layout(args),
+                          previous=kept.copy(),
                           on_summary=keep)
     except KeyboardInterrupt:
         print(f"interrupted: the {len(kept)} finished runs are in {partial}; rerun the same command with --resume "
@@ -368,6 +370,10 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--bond-damping", choices=["explicit", "implicit"], default=None,
                      help="every run's bond dashpots (default: each case's, implicit in both); 'explicit' is "
                           "the paper's scheme, ~8x the iteration-steps in case B (benchmarks/RESULTS.md)")
+    rep.add_argument("--coefficients", choices=["float64", "float32"], default="float64",
+                     help="every run's Solver.coefficients: 'float32' rounds the contact rows' coefficients to "
+                          "float32 for the solve, 1.5-2.7x faster steps from N ~ 2000 on a CPU core "
+                          "(benchmarks/RESULTS.md)")
     rep.add_argument("--out", default="reproduction", help="output directory")
     _add_layout_arguments(rep)
     rep.add_argument("--batch-size", type=int, default=None,

@@ -6,6 +6,7 @@ import json
 import math
 import pathlib
 import re
+import types
 
 import numpy as np
 import pytest
@@ -101,6 +102,7 @@ def test_size_sweep_takes_the_study_N_from_the_alpha_sweep(study):
     (dict(cells=40, replicates=1, batch_size=0), "batch_size must be None or an integer >= 1, got 0"),
     (dict(cells=40, replicates=1, max_displacement=-1e-3), "max_displacement must be .*got -0.001"),
     (dict(cells=40, replicates=1, bond_damping="semi"), r"bond_damping must be None .* got 'semi'"),
+    (dict(cells=40, replicates=1, coefficients="float16"), r"coefficients must be one of .* got 'float16'"),
 ])
 def test_bad_study_arguments_are_refused(kwargs, match):
     with pytest.raises(ValueError, match=match):
@@ -236,10 +238,11 @@ def test_resume_refuses_a_partial_study_run_to_another_cap(tmp_path, capsys):
     assert "max_displacement must be" in capsys.readouterr().err
     with np.load(out / PARTIAL_STUDY) as data:
         meta = json.loads(str(data["meta"]))
-    del meta["max_displacement"], meta["bond_damping"]
+    del meta["max_displacement"], meta["bond_damping"], meta["coefficients"]
     np.savez(tmp_path / "old.npz", meta=np.array(json.dumps(meta)))
     old = Study.load(tmp_path / "old.npz")
     assert old.max_displacement == RunControl.max_displacement and old.bond_damping is None
+    assert old.coefficients == "float64"
 
 
 def test_resume_refuses_a_partial_study_of_other_bond_damping(tmp_path, capsys):
@@ -258,6 +261,40 @@ def test_resume_refuses_a_partial_study_of_other_bond_damping(tmp_path, capsys):
         main(args + ["--bond-damping", "semi"])
     assert refused.value.code == 2 and "invalid choice: 'semi'" in capsys.readouterr().err
     assert sorted(p.name for p in out.iterdir()) == [PARTIAL_STUDY]
+
+
+def test_a_study_with_float32_coefficients_sets_them_in_every_scene(monkeypatch, tmp_path, capsys):
+    # Fast: the ensemble is replaced by one that records its members and runs nothing.
+    import jaxcrush as jc
+    from jaxcrush.study import study as study_module
+
+    seen = []
+
+    def ensemble(members, on_result, **_):
+        seen.extend(members)
+        for i in range(len(members)):
+            on_result(i, types.SimpleNamespace(wall_time=0.0))
+
+    def summarise(tess, res, kind, case, alpha, rep, shift):
+        return types.SimpleNamespace(kind=kind, replicate=rep, fmax=1.0, delta_crit=1e-3, pattern="-")
+
+    monkeypatch.setattr(study_module, "simulate_ensemble", ensemble)
+    monkeypatch.setattr(study_module, "summarise", summarise)
+    study = run_study(20, 1, alphas=(0.0, 0.5), cases=("A", "B"), log=lambda *_: None, coefficients="float32")
+    assert study.coefficients == "float32"
+    assert len(seen) == 7  # 2 alphas x 2 cases, the four-contact run and its two shifted ones
+    for m in seen:
+        assert m.scene.solver == jc.default_solver(m.scene.case, coefficients="float32"), m.label
+    # The coefficients are part of the study's configuration: a partial study of the other
+    # precision is not resumed.
+    out = tmp_path / "rep"
+    out.mkdir()
+    Study(cells=20, replicates=1, alphas=(0.0,), sizes=(), runs=[], wall_time=1.0, cases=("B",),
+          coefficients="float32").save(out / PARTIAL_STUDY)
+    assert Study.load(out / PARTIAL_STUDY).coefficients == "float32"
+    assert main(["reproduce", "--cells", "20", "--replicates", "1", "--alphas", "0", "--cases", "B", "--out", str(out),
+                 "--resume"]) == 2
+    assert "'coefficients': 'float32'" in capsys.readouterr().err
 
 
 @pytest.mark.slow

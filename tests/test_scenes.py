@@ -73,6 +73,8 @@ def test_the_default_numerics_follow_the_case():
         assert spec.scene.solver == jc.Solver(max_iter=expected.max_iter, tol=1e-4)
         spec, = expand(parse_config({"scene": {"case": case, "bond_damping": "explicit", "solver_tol": 1e-4}}))
         assert spec.scene.solver == jc.Solver(max_iter=jc.default_solver(case, "explicit").max_iter, tol=1e-4)
+        spec, = expand(parse_config({"scene": {"case": case, "solver_coefficients": "float32"}}))
+        assert spec.scene.solver == jc.Solver(max_iter=expected.max_iter, coefficients="float32")
     paper = jc.Scene.diametral("A", bond_damping="explicit")
     assert paper.solver == jc.default_solver("A", "explicit")
     # The energy form takes implicit dashpots too (the rows of its stretch rates).

@@ -108,13 +108,16 @@ def _cone(x, mu):
     return out
 
 
-def reference_solve(scene, model, params, posed, method, iterations, restart="point", restarts=None):
+def reference_solve(scene, model, params, posed, method, iterations, restart="point", restarts=None,
+                    coefficients="float64"):
     """The impulses after ``iterations`` of ``method`` ("jacobi" or "apgd", with its
     ``restart`` "point" or "global") from the warm start, computed on the dense operators
     (either contact law); the iterations at which a global restart happened are appended
-    to ``restarts``."""
+    to ``restarts``. ``coefficients="float32"``: the problem with the rows' entries, offsets,
+    biases, steps, compliances and friction coefficients rounded to float32."""
     contacts = posed.contacts
-    groups = _rows(model, contacts)
+    rnd = (lambda x: np.asarray(x, np.float32).astype(np.float64)) if coefficients == "float32" else np.asarray
+    groups = [(rnd(h), rnd(off)) for h, off in _rows(model, contacts)]
     minv = _inverse_mass(model, posed.inv_inertia)
     v_free = np.concatenate([np.asarray(posed.v_free), np.asarray(posed.w_free)], axis=1).ravel()
     theta_dt = scene.theta * float(model.dt)
@@ -125,11 +128,11 @@ def reference_solve(scene, model, params, posed, method, iterations, restart="po
 
     b_, k_ = np.asarray(contacts.face_gap).shape
     mask = [np.asarray(contacts.face_mask).ravel(), np.asarray(contacts.wall_mask)]
-    rho = [np.broadcast_to(np.asarray(contacts.face_rho), (b_, k_)).ravel(), np.asarray(contacts.wall_rho)]
-    gap_bias = [bias(np.asarray(contacts.face_gap).ravel()), bias(np.asarray(contacts.wall_gap))]
-    mu = [float(params.mu_cells), float(params.mu_walls)]
+    rho = [rnd(np.broadcast_to(np.asarray(contacts.face_rho), (b_, k_)).ravel()), rnd(contacts.wall_rho)]
+    gap_bias = [rnd(bias(np.asarray(contacts.face_gap).ravel())), rnd(bias(np.asarray(contacts.wall_gap)))]
+    mu = [float(rnd(params.mu_cells)), float(rnd(params.mu_walls))]
     friction = [scene.cell_friction, scene.wall_friction]
-    compliance = [None if contacts.face_compliance is None else np.asarray(contacts.face_compliance).ravel(), None]
+    compliance = [None if contacts.face_compliance is None else rnd(contacts.face_compliance).ravel(), None]
     start = [np.asarray(posed.start[0]).reshape(-1, b_ * k_), np.asarray(posed.start[1])] + [
         np.asarray(s) for s in posed.start[2:]]
     if scene.contact_law == "velocity":
@@ -157,7 +160,7 @@ def reference_solve(scene, model, params, posed, method, iterations, restart="po
             new.append(np.where(mask[j], out, 0.0))
         if len(imp) > 2:
             d = contacts.dashpots
-            q_new = imp[2] - np.asarray(d.rho) * u[2] - np.asarray(d.decay) * imp[2]
+            q_new = imp[2] - rnd(d.rho) * u[2] - rnd(d.decay) * imp[2]
             new.append(np.where(np.asarray(d.mask), q_new, 0.0))
         return new
 
@@ -221,3 +224,25 @@ def test_solver_iterates_match_the_dense_reference(case, method, changes, restar
         scale = np.abs(w).max()
         assert scale > 0
         np.testing.assert_allclose(g, w, rtol=0, atol=1e-11 * scale, err_msg=f"impulse group {j}")
+
+
+# ``Solver(coefficients="float32")``: both kernels solve the problem whose coefficients are
+# rounded to float32, in float64 arithmetic.
+@pytest.mark.parametrize("case, changes", [("A", {}), ("B", {}), ("B", {"contact_stiffness": 5.0})])
+@pytest.mark.parametrize("kernel", ["xla", "native"])
+def test_float32_coefficients_solve_the_rounded_problem(case, changes, kernel):
+    scene, model, params, posed = _posed(case, **changes)
+    scene = scene.replace(solver=dataclasses.replace(scene.solver, max_iter=ITERATIONS, tol=0.0, kernel=kernel,
+                                                     coefficients="float32"))
+    solve = jax.jit(lambda *a: solve_contacts(*a[:3], scene, *a[3:], model.dt)[0])
+    got = solve(model, posed.contacts, params, posed.v_free, posed.w_free, posed.inv_inertia, posed.start)
+    want = reference_solve(scene, model, params, posed, "apgd", ITERATIONS, coefficients="float32")
+    exact = reference_solve(scene, model, params, posed, "apgd", ITERATIONS)
+    moved = 0.0
+    for j, (g, w, e) in enumerate(zip(got, want, exact)):
+        g = np.asarray(g).reshape(w.shape)
+        scale = np.abs(w).max()
+        np.testing.assert_allclose(g, w, rtol=0, atol=1e-11 * scale, err_msg=f"impulse group {j}")
+        moved = max(moved, np.abs(g - e).max() / scale)
+    # The rounding moves the impulses by about float32's resolution, far above round-off.
+    assert 1e-10 < moved < 1e-5, moved

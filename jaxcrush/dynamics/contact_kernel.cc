@@ -15,6 +15,10 @@
 // The last iteration also writes the change of every row (the residual is computed by the
 // caller).
 //
+// The rows' coefficients (geo) are stored as Geo: double, or float with JAXCRUSH_GEO32
+// (Solver.coefficients = "float32": half the bytes per iteration where the rows stream from
+// memory; every product and sum is still formed in double).
+//
 // Built with -ffp-contract=off (no fused multiply-adds: the XLA program has none) and
 // -fno-trapping-math / -fno-math-errno (so that the branch-free selects and square roots
 // vectorise); IEEE arithmetic otherwise.
@@ -27,9 +31,20 @@
 
 namespace ffi = xla::ffi;
 
+#if !defined(JAXCRUSH_MF) || !defined(JAXCRUSH_K) || !defined(JAXCRUSH_ND) || !defined(JAXCRUSH_MW) || \
+    !defined(JAXCRUSH_COMP) || !defined(JAXCRUSH_GEO32)
+#error "build with -DJAXCRUSH_MF=.. -DJAXCRUSH_K=.. -DJAXCRUSH_ND=.. -DJAXCRUSH_MW=.. -DJAXCRUSH_COMP=.. -DJAXCRUSH_GEO32=.."
+#endif
+#if JAXCRUSH_GEO32
+#define JAXCRUSH_GEO_TYPE F32
+#else
+#define JAXCRUSH_GEO_TYPE F64
+#endif
+
 namespace {
 
 constexpr int L = 8;  // rows per block: the SIMD lanes (two AVX2 vectors of doubles)
+using Geo = ffi::NativeType<ffi::DataType::JAXCRUSH_GEO_TYPE>;
 
 __attribute__((always_inline)) inline void cone(double xn, double xt, double xs, double mu, double &n0, double &n1, double &n2) {
   const double nt = std::sqrt(xt * xt + xs * xs);
@@ -108,12 +123,12 @@ struct Sizes {
 // p and q) of the new extrapolated iterate into vals [blocks][9][L].
 template <int MF, int K, int ND, bool COMP, bool LAST>
 void faces(const Sizes &S, const int32_t *__restrict__ p, const int32_t *__restrict__ q,
-           const double *__restrict__ geo, const double *__restrict__ v, double beta, double *__restrict__ y,
+           const Geo *__restrict__ geo, const double *__restrict__ v, double beta, double *__restrict__ y,
            double *__restrict__ last, double *__restrict__ yd, double *__restrict__ lastd,
            double *__restrict__ dy, double *__restrict__ dyd, double *__restrict__ vals) {
   using F = FaceLayout<MF, K, ND, COMP>;
   for (int64_t blk = 0; blk < S.face_blocks; ++blk) {
-    const double *__restrict__ G = geo + blk * F::C * L;
+    const Geo *__restrict__ G = geo + blk * F::C * L;
     double *__restrict__ Y = y + blk * MF * K * L;
     double *__restrict__ P = last + blk * MF * K * L;
     double *__restrict__ DY = dy + blk * MF * K * L;
@@ -186,9 +201,9 @@ void faces(const Sizes &S, const int32_t *__restrict__ p, const int32_t *__restr
         double turn = 0.0;
 #pragma GCC unroll 3
         for (int m = 0; m < ND; ++m) {
-          const double *__restrict__ fr = G + (F::DFR + 3 * m) * L + l;
-          const double *__restrict__ gp = G + (F::DANG + 3 * m) * L + l;
-          const double *__restrict__ gq = G + (F::DANG + 3 * ND + 3 * m) * L + l;
+          const Geo *__restrict__ fr = G + (F::DFR + 3 * m) * L + l;
+          const Geo *__restrict__ gp = G + (F::DANG + 3 * m) * L + l;
+          const Geo *__restrict__ gq = G + (F::DANG + 3 * ND + 3 * m) * L + l;
           const double u0 = (((fr[0] * dv0 + gq[0] * wq0) - gp[0] * wp0) + ((fr[L] * dv1 + gq[L] * wq1) - gp[L] * wp1)) +
                             ((fr[2 * L] * dv2 + gq[2 * L] * wq2) - gp[2 * L] * wp2);
           yd0[m] = YD[m * L + l];
@@ -235,12 +250,12 @@ void faces(const Sizes &S, const int32_t *__restrict__ p, const int32_t *__restr
 }
 
 template <int MW, bool LAST>
-void walls(const Sizes &S, const int32_t *__restrict__ wc, const double *__restrict__ geo,
+void walls(const Sizes &S, const int32_t *__restrict__ wc, const Geo *__restrict__ geo,
            const double *__restrict__ v, double beta, double *__restrict__ y, double *__restrict__ last,
            double *__restrict__ dy, double *__restrict__ vals) {
   using W = WallLayout<MW>;
   for (int64_t blk = 0; blk < S.wall_blocks; ++blk) {
-    const double *__restrict__ G = geo + blk * W::C * L;
+    const Geo *__restrict__ G = geo + blk * W::C * L;
     double *__restrict__ Y = y + blk * MW * L;
     double *__restrict__ P = last + blk * MW * L;
     double *__restrict__ DY = dy + blk * MW * L;
@@ -253,8 +268,8 @@ void walls(const Sizes &S, const int32_t *__restrict__ wc, const double *__restr
       double u[MW], yv[MW], nn[MW], pp[MW];
 #pragma GCC unroll 3
       for (int m = 0; m < MW; ++m) {
-        const double *__restrict__ fr = G + (W::FR + 3 * m) * L + l;
-        const double *__restrict__ an = G + (W::ANG + 3 * m) * L + l;
+        const Geo *__restrict__ fr = G + (W::FR + 3 * m) * L + l;
+        const Geo *__restrict__ an = G + (W::ANG + 3 * m) * L + l;
         u[m] = ((fr[0] * vc[0] + an[0] * vc[3]) + (fr[L] * vc[1] + an[L] * vc[4])) + (fr[2 * L] * vc[2] + an[2 * L] * vc[5]);
         yv[m] = Y[m * L + l];
         pp[m] = P[m * L + l];
@@ -331,7 +346,7 @@ void velocities(const Sizes &S, const double *__restrict__ cell, const double *_
 
 template <int MF, int K, int ND, int MW, bool COMP>
 void solve(const Sizes &S, int64_t iters, bool apgd, const int32_t *p, const int32_t *q, const int32_t *wc,
-           const double *cell, const double *v0, const double *fgeo, const double *wgeo, const double *yf0,
+           const double *cell, const double *v0, const Geo *fgeo, const Geo *wgeo, const double *yf0,
            const double *yd0, const double *yw0, double *pf, double *pd, double *pw, double *df, double *dd,
            double *dw) {
   const int64_t nf = S.face_blocks * L, nw = S.wall_blocks * L;
@@ -365,11 +380,8 @@ void solve(const Sizes &S, int64_t iters, bool apgd, const int32_t *p, const int
 // One variant per build (kernel.py compiles each variant a scene uses, on first use):
 // JAXCRUSH_MF frame rows per face point (1 frictionless, 3 frictional), JAXCRUSH_K points per
 // face, JAXCRUSH_ND dashpot rows per bond (0 without implicit dashpots), JAXCRUSH_MW rows per
-// wall point, JAXCRUSH_COMP compliant face contacts (0 or 1).
-#if !defined(JAXCRUSH_MF) || !defined(JAXCRUSH_K) || !defined(JAXCRUSH_ND) || !defined(JAXCRUSH_MW) || \
-    !defined(JAXCRUSH_COMP)
-#error "build with -DJAXCRUSH_MF=.. -DJAXCRUSH_K=.. -DJAXCRUSH_ND=.. -DJAXCRUSH_MW=.. -DJAXCRUSH_COMP=.."
-#endif
+// wall point, JAXCRUSH_COMP compliant face contacts (0 or 1), JAXCRUSH_GEO32 the coefficients
+// stored as float (0 or 1).
 constexpr int MF = JAXCRUSH_MF, K = JAXCRUSH_K, ND = JAXCRUSH_ND, MW = JAXCRUSH_MW;
 constexpr bool COMP = JAXCRUSH_COMP != 0;
 
@@ -400,8 +412,8 @@ int64_t member_offset(const B &buf, int base_rank, const Members &members, int64
 }
 
 ffi::Error Solve(ffi::Buffer<ffi::S32> p, ffi::Buffer<ffi::S32> q, ffi::Buffer<ffi::S32> wc,
-                 ffi::Buffer<ffi::F64> cell, ffi::Buffer<ffi::F64> v0, ffi::Buffer<ffi::F64> fgeo,
-                 ffi::Buffer<ffi::F64> wgeo, ffi::Buffer<ffi::F64> yf0, ffi::Buffer<ffi::F64> yd0,
+                 ffi::Buffer<ffi::F64> cell, ffi::Buffer<ffi::F64> v0, ffi::Buffer<ffi::JAXCRUSH_GEO_TYPE> fgeo,
+                 ffi::Buffer<ffi::JAXCRUSH_GEO_TYPE> wgeo, ffi::Buffer<ffi::F64> yf0, ffi::Buffer<ffi::F64> yd0,
                  ffi::Buffer<ffi::F64> yw0, int64_t iters, int64_t apgd, ffi::ResultBuffer<ffi::F64> pf, ffi::ResultBuffer<ffi::F64> pd,
                  ffi::ResultBuffer<ffi::F64> pw, ffi::ResultBuffer<ffi::F64> df, ffi::ResultBuffer<ffi::F64> dd,
                  ffi::ResultBuffer<ffi::F64> dw) {
@@ -438,8 +450,8 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(JaxcrushContactSolve, Solve,
                                   .Arg<ffi::Buffer<ffi::S32>>()
                                   .Arg<ffi::Buffer<ffi::F64>>()
                                   .Arg<ffi::Buffer<ffi::F64>>()
-                                  .Arg<ffi::Buffer<ffi::F64>>()
-                                  .Arg<ffi::Buffer<ffi::F64>>()
+                                  .Arg<ffi::Buffer<ffi::JAXCRUSH_GEO_TYPE>>()
+                                  .Arg<ffi::Buffer<ffi::JAXCRUSH_GEO_TYPE>>()
                                   .Arg<ffi::Buffer<ffi::F64>>()
                                   .Arg<ffi::Buffer<ffi::F64>>()
                                   .Arg<ffi::Buffer<ffi::F64>>()

@@ -8,11 +8,13 @@ rows, APGD's extrapolation, each face's impulses on its two cells), one over the
 and the sum onto the cells, in the order of operations of ``dynamics.solver`` (the iterates
 agree to round-off: tests/test_solver_reference.py). Methods: APGD with the per-point restart
 and projected Jacobi, a fixed iteration count (``tol = 0``), float64, 1, 3 or 4 points per
-face; ``unsupported`` names what it does not cover.
+face; ``unsupported`` names what it does not cover. With ``Solver(coefficients="float32")`` it
+stores the rows' coefficients in float32 (the solver has rounded them: ``dynamics.solver``)
+and reads half the bytes per iteration.
 
 It is compiled on first use with the host's C++ compiler (``$CXX``, else ``c++``) against
 jaxlib's FFI headers, one shared library per row layout (frictional or not, points per face,
-dashpot rows, compliant contacts), for this CPU (``-march=native``), into
+dashpot rows, compliant contacts, the coefficients' precision), for this CPU (``-march=native``), into
 ``$JAXCRUSH_KERNEL_CACHE`` (default ``~/.cache/jaxcrush/kernels``), keyed by the source, the
 flags, the compiler, jaxlib and the CPU; later processes load it. Values only: derivatives
 pass through the XLA iterations (``dynamics.solver``). vmapped members are solved one after
@@ -95,9 +97,9 @@ def _compiler() -> str:
 
 @functools.lru_cache(maxsize=None)
 def _target(variant: tuple) -> str:
-    """Build (or load) the variant ``(mf, k, nd, mw, comp)`` and register it; its FFI target name."""
+    """Build (or load) the variant ``(mf, k, nd, mw, comp, geo32)`` and register it; its FFI target name."""
     cxx = _compiler()
-    defines = tuple(f"-DJAXCRUSH_{name}={value}" for name, value in zip(("MF", "K", "ND", "MW", "COMP"), variant))
+    defines = tuple(f"-DJAXCRUSH_{name}={value}" for name, value in zip(("MF", "K", "ND", "MW", "COMP", "GEO32"), variant))
     version = subprocess.run([cxx, "--version"], capture_output=True, text=True).stdout
     key = hashlib.sha256("\0".join([_SOURCE.read_text(), " ".join(_FLAGS + defines), version, jax.__version__,
                                     _cpu_id()]).encode()).hexdigest()[:16]
@@ -133,17 +135,18 @@ def available(scene, contacts) -> tuple[bool, str]:
     if why is not None:
         return False, why
     try:
-        _target(_variant(contacts))
+        _target(_variant(contacts, scene.solver.coefficients))
     except KernelUnavailable as error:
         return False, str(error)
     return True, ""
 
 
-def _variant(contacts) -> tuple:
-    """``(mf, k, nd, mw, comp)``: the row layout of a step's problem (static shapes)."""
+def _variant(contacts, coefficients) -> tuple:
+    """``(mf, k, nd, mw, comp, geo32)``: the row layout of a step's problem (static shapes) and
+    whether the coefficients are stored in float32 (``Solver.coefficients``)."""
     nd = 0 if contacts.dashpots is None else len(contacts.dashpots.frame)
     return (len(contacts.face_frame), contacts.face_gap.shape[1], nd, len(contacts.wall_frame),
-            int(contacts.face_compliance is not None))
+            int(contacts.face_compliance is not None), int(coefficients == "float32"))
 
 
 def _blocks(channels, rows):
@@ -203,10 +206,11 @@ def solve(scene, data, start, velocities):
     ``dynamics.solver._iterate`` (values only; no derivative rule). ``data`` is the solver's
     problem (``solve_contacts``), ``start`` its masked warm start, ``velocities(data, impulses)``
     the ``[n, 6]`` cell velocities of impulses."""
-    mf, k, nd, mw, comp = variant = _variant(data["contacts"])
+    mf, k, nd, mw, comp, geo32 = variant = _variant(data["contacts"], scene.solver.coefficients)
     model, c = data["model"], data["contacts"]
     b, w = c.face_gap.shape[0], c.wall_gap.shape[0]
     dtype = data["v6_free"].dtype
+    geo = jnp.float32 if geo32 else dtype  # exact: the solver has rounded the coefficients
     cell = jnp.concatenate([data["v6_free"], data["inv_mass"],
                             jnp.stack([x for row in vec.rows(data["inv_inertia"]) for x in row], axis=1)], axis=1)
     v0 = jnp.pad(velocities(data, start), ((0, 0), (0, 2)))
@@ -214,7 +218,8 @@ def solve(scene, data, start, velocities):
     bond_start = [start[2][m] for m in range(nd)]
     wall_start = [start[1][m] for m in range(mw)]
     args = (_index(model.bond_cells[:, 0], b), _index(model.bond_cells[:, 1], b), _index(model.wall_cell, w),
-            cell, v0, _blocks(_face_channels(data, mf, k, nd, comp), b), _blocks(_wall_channels(data, mw), w),
+            cell, v0, _blocks([jnp.asarray(x, geo) for x in _face_channels(data, mf, k, nd, comp)], b),
+            _blocks([jnp.asarray(x, geo) for x in _wall_channels(data, mw)], w),
             _blocks(face_start, b), _blocks(bond_start, b), _blocks(wall_start, w))
     shapes = [args[7].shape, args[8].shape, args[9].shape]
     out_types = [jax.ShapeDtypeStruct(s, dtype) for s in shapes * 2]

@@ -48,6 +48,7 @@ import jax.numpy as jnp
 from jax.ad_checkpoint import checkpoint_name
 import numpy as np
 
+import dataclasses
 import functools
 import warnings
 
@@ -298,6 +299,27 @@ def _implicit(scene):
     return solve
 
 
+def _rounded(data):
+    """``data`` with the rows' coefficients rounded to float32 and kept in their dtype
+    (``Solver(coefficients="float32")``): what every kernel then solves (the fused kernel
+    stores them in float32 exactly)."""
+    def r(x):
+        if not hasattr(x, "dtype"):  # a Python number (the velocity law's zero bias) is exact
+            return x
+        return x.astype(jnp.float32).astype(x.dtype)
+
+    c = data["contacts"]
+    contacts = dataclasses.replace(
+        c, face_frame=jax.tree_util.tree_map(r, c.face_frame), face_ang=jax.tree_util.tree_map(r, c.face_ang),
+        face_rho=r(c.face_rho), wall_frame=jax.tree_util.tree_map(r, c.wall_frame),
+        wall_ang=jax.tree_util.tree_map(r, c.wall_ang), wall_speed=r(c.wall_speed), wall_rho=r(c.wall_rho),
+        face_compliance=None if c.face_compliance is None else r(c.face_compliance),
+        dashpots=None if c.dashpots is None else dataclasses.replace(
+            c.dashpots, frame=jax.tree_util.tree_map(r, c.dashpots.frame),
+            ang=jax.tree_util.tree_map(r, c.dashpots.ang), rho=r(c.dashpots.rho), decay=r(c.dashpots.decay)))
+    return dict(data, contacts=contacts, **{k: r(data[k]) for k in ("face_bias", "wall_bias", "mu_cells", "mu_walls")})
+
+
 def solve_contacts(model, contacts, params, scene, v_free, w_free, inv_inertia, start, dt, remat=False):
     """Impulses and end-of-step velocities.
 
@@ -332,6 +354,8 @@ def solve_contacts(model, contacts, params, scene, v_free, w_free, inv_inertia, 
         wall_active = contacts.wall_mask & (contacts.wall_gap + theta_dt * uw_free[0] <= 0)
         face_bias, wall_bias = 0.0, 0.0
     data.update(face_active=face_active, wall_active=wall_active, face_bias=face_bias, wall_bias=wall_bias)
+    if scene.solver.coefficients == "float32":
+        data = _rounded(data)
     start = (jnp.where(face_active, start[0], 0.0), jnp.where(wall_active, start[1], 0.0)) + tuple(start[2:])
     if scene.solver.derivative == "implicit":
         impulses, iters, res = _implicit(scene)(data, start)

@@ -19,7 +19,8 @@ all lists, in the order of the keys below (``seed`` varies fastest). ::
     dtype = "float64"
     # any other Scene field: bond_damping, bond_springs, bond_forces, points_per_face, contact_stiffness,
     # theta, contact_law, contact_correction, wall_window; solver_max_iter, solver_method,
-    # solver_tol, solver_relaxation, solver_spectral_radius, solver_delay
+    # solver_tol, solver_relaxation, solver_spectral_radius, solver_delay, solver_restart,
+    # solver_kernel, solver_coefficients
 
     [params]            # any Params field (defaults: the case's values)
     sigma_n = [5e-3, 1e-2]
@@ -46,7 +47,8 @@ __all__ = ["SCHEMA", "parse_config", "expand", "MemberSpec"]
 _NUMBER = (int, float)
 _SCENE_FIELDS = ("bond_damping", "bond_springs", "bond_breakage", "bond_forces", "points_per_face", "contact_stiffness", "theta",
                  "contact_law", "contact_correction", "wall_window")
-_SOLVER_FIELDS = ("max_iter", "method", "tol", "relaxation", "spectral_radius", "delay")
+_SOLVER_FIELDS = ("max_iter", "method", "tol", "relaxation", "spectral_radius", "delay", "restart", "kernel",
+                  "coefficients")
 
 # section -> key -> (allowed types, default, grid axis allowed)
 SCHEMA = {

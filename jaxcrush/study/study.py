@@ -23,7 +23,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from .._result import FIRST_PEAK_DROP, RunControl
-from .._scene import _BOND_DAMPING as BOND_DAMPING, Scene
+from .._scene import _BOND_DAMPING as BOND_DAMPING, _COEFFICIENTS as COEFFICIENTS, Scene, default_solver
 from ..grain.tessellation import tessellate_cylinder
 from ..run.ensemble import Member, simulate_ensemble
 from .analysis import broken_before, classify_pattern, damage_zone_width, percolation
@@ -86,13 +86,15 @@ class Study:
     cases: tuple = ("A", "B")  # the alpha sweep's material cases
     max_displacement: float = RunControl.max_displacement  # every run's cap on the top displacement (d)
     bond_damping: str | None = None  # every run's Scene.bond_damping (None: each case's default)
+    coefficients: str = "float64"  # every run's Solver.coefficients
 
     def configuration(self) -> dict:
         """What decides which runs the study has (``run_study``'s arguments): two studies
         with the same configuration run the same scenes on the same grains."""
         return dict(cells=self.cells, replicates=self.replicates, alphas=[float(a) for a in self.alphas],
                     sizes=[int(n) for n in self.sizes], cases=list(self.cases),
-                    max_displacement=float(self.max_displacement), bond_damping=self.bond_damping)
+                    max_displacement=float(self.max_displacement), bond_damping=self.bond_damping,
+                    coefficients=self.coefficients)
 
     def replace_runs(self, runs, **changes) -> "Study":
         """A copy with ``runs`` (and any other field in ``changes``)."""
@@ -129,7 +131,7 @@ class Study:
     def save(self, path) -> None:
         """Write the study to ``path`` (.npz, no pickles), atomically; ``Study.load`` reads it."""
         meta = {k: getattr(self, k) for k in ("cells", "replicates", "alphas", "sizes", "wall_time", "command",
-                                               "cases", "max_displacement", "bond_damping")}
+                                               "cases", "max_displacement", "bond_damping", "coefficients")}
         arrays = {"meta": np.array(json.dumps(meta))}
         for i, run in enumerate(self.runs):
             for field in dataclasses.fields(RunSummary):
@@ -161,7 +163,7 @@ class Study:
         return cls(cells=meta["cells"], replicates=meta["replicates"], alphas=tuple(meta["alphas"]),
                    sizes=tuple(meta["sizes"]), runs=runs, wall_time=meta["wall_time"], command=meta["command"],
                    cases=tuple(cases), max_displacement=meta.get("max_displacement", RunControl.max_displacement),
-                   bond_damping=meta.get("bond_damping"))
+                   bond_damping=meta.get("bond_damping"), coefficients=meta.get("coefficients", "float64"))
 
 
 def _restore(name, array):
@@ -238,14 +240,16 @@ def _scene_alpha(kind, alpha):
 def run_study(cells: int, replicates: int, alphas: Sequence[float] = PAPER_ALPHAS, sizes: Sequence[int] = (),
               four_alpha: float = math.pi / 4, cases: Sequence[str] = ("A", "B"), log: Callable[[str], None] = print,
               batch_size: int | None = None, max_displacement: float = RunControl.max_displacement,
-              bond_damping: str | None = None, previous: Sequence[RunSummary] = (),
+              bond_damping: str | None = None, coefficients: str = "float64", previous: Sequence[RunSummary] = (),
               on_summary: Callable[[RunSummary], None] | None = None, **run_control) -> Study:
     """Run the study; ``cases``: the alpha sweep's material cases; ``sizes`` adds the size
     sweep (alpha = 0, case A) at those N; ``max_displacement``: every run's cap on the top
     displacement (d; a run also stops once the force has fallen to 5 % of its peak);
     ``bond_damping``: every scene's ``Scene.bond_damping`` (None: each case's default, implicit
     in both; "explicit", the paper's scheme, takes ~8x the iteration-steps in case B: what it
-    costs and how far it moves Fmax, benchmarks/RESULTS.md, "Case B: time step and iterations").
+    costs and how far it moves Fmax, benchmarks/RESULTS.md, "Case B: time step and iterations");
+    ``coefficients``: every scene's ``Solver.coefficients`` (with the case's default solver
+    otherwise).
 
     ``previous``: runs of an interrupted study with the same configuration
     (``Study.configuration``), kept as they are and not run again (matched by ``run_key``;
@@ -279,7 +283,16 @@ def run_study(cells: int, replicates: int, alphas: Sequence[float] = PAPER_ALPHA
     if bond_damping not in (None, *BOND_DAMPING):
         raise ValueError(f"bond_damping must be None (each case's default) or one of {BOND_DAMPING}, "
                          f"got {bond_damping!r}")
-    damping = {} if bond_damping is None else {"bond_damping": bond_damping}
+    if coefficients not in COEFFICIENTS:
+        raise ValueError(f"coefficients must be one of {COEFFICIENTS}, got {coefficients!r}")
+
+    def settings(case):
+        """The scene settings every run of ``case`` shares."""
+        out = {} if bond_damping is None else {"bond_damping": bond_damping}
+        if coefficients != "float64":
+            out["solver"] = default_solver(case, bond_damping, coefficients=coefficients)
+        return out
+
     # Run on until the force has all but vanished: the crack percolates after the peak.
     control = dict(progress=False, stop_after_peak=0.05, batch_size=batch_size, max_displacement=max_displacement,
                    **run_control)
@@ -316,17 +329,18 @@ def run_study(cells: int, replicates: int, alphas: Sequence[float] = PAPER_ALPHA
     for rep, tess in enumerate(grains):
         for case in cases:
             for alpha in alphas:
-                scene = Scene.diametral(case, **damping) if alpha == 0 else Scene.three_contacts(alpha, case, **damping)
+                scene = (Scene.diametral(case, **settings(case)) if alpha == 0
+                         else Scene.three_contacts(alpha, case, **settings(case)))
                 first.append((tess, scene, ("alpha", case, alpha, rep, 0.0)))
-        first.append((tess, Scene.four_contacts(four_alpha, "A", **damping), ("four", "A", four_alpha, rep, 0.0)))
+        first.append((tess, Scene.four_contacts(four_alpha, "A", **settings("A")), ("four", "A", four_alpha, rep, 0.0)))
         # At the study's own N the alpha sweep's diametral case-A run is the size run.
-        first += [(tessellate_cylinder(n, seed=rep), Scene.diametral("A", **damping), ("size", "A", 0.0, rep, 0.0))
+        first += [(tessellate_cylinder(n, seed=rep), Scene.diametral("A", **settings("A")), ("size", "A", 0.0, rep, 0.0))
                   for n in sizes if n != cells]
     runs = run(first)
     zeta0 = {r.replicate: r.delta_crit for r in runs if r.kind == "four"}
     runs += run([(grains[rep],
-                  Scene.four_contacts(four_alpha, "A", gap=shift, gap_unit="zeta0", **damping).with_zeta0(zeta0[rep]),
+                  Scene.four_contacts(four_alpha, "A", gap=shift, gap_unit="zeta0", **settings("A")).with_zeta0(zeta0[rep]),
                   ("four", "A", four_alpha, rep, shift)) for rep in range(replicates) for shift in (1.0, 0.1)])
     return Study(cells=cells, replicates=replicates, alphas=alphas, sizes=tuple(sizes), runs=runs,
                  wall_time=time.perf_counter() - t0, cases=cases, max_displacement=max_displacement,
-                 bond_damping=bond_damping)
+                 bond_damping=bond_damping, coefficients=coefficients)
