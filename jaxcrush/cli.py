@@ -372,7 +372,7 @@ def build_parser() -> argparse.ArgumentParser:
                           "the paper's scheme, ~8x the iteration-steps in case B (benchmarks/RESULTS.md)")
     rep.add_argument("--coefficients", choices=["float64", "float32"], default="float64",
                      help="every run's Solver.coefficients: 'float32' rounds the contact rows' coefficients to "
-                          "float32 for the solve, 1.5-2.7x faster steps from N ~ 2000 on a CPU core "
+                          "float32 for the solve, up to 2-2.7x faster steps from N ~ 2000 on a CPU core "
                           "(benchmarks/RESULTS.md)")
     rep.add_argument("--out", default="reproduction", help="output directory")
     _add_layout_arguments(rep)

@@ -33,7 +33,9 @@ count and the last relative impulse change are returned. APGD and Chebyshev acce
 
 The iterations run as the XLA program of this module or, on the CPU, as one fused kernel
 (``Solver.kernel``, ``dynamics.kernel``) that computes the same iterates to round-off; the
-kernel gives values only, derivatives always pass through this module's iterations.
+kernel gives values only, derivatives always pass through this module's iterations. With
+``Solver(coefficients="float32")`` both solve the problem whose rows' coefficients are rounded
+to float32 (``_rounded``), in the scene's dtype otherwise.
 
 Derivatives (``Solver.derivative``): ``"unrolled"`` differentiates the iterations;
 ``"implicit"`` (``_implicit``) the solution P of the fixed-point equation P = J(P, theta) of
