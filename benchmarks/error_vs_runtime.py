@@ -116,6 +116,15 @@ VARIANTS = {
     **{f"implicit springs K={k}{tag}": ({"bond_damping": "implicit", "bond_springs": "implicit",
                                          "solver": jc.Solver(max_iter=k)}, kwargs)
        for k in (200, 300, 400, 500, 600, 800, 1000) for tag, kwargs in (("", {}), (" dt/2", {"dt_safety": DT_SAFETY / 2}))},
+    # Fewer iterations with a longer step (Solver.relaxation above APGD's 1; RESULTS.md, "Case A:
+    # fewer iterations with a longer step"), with the rows' coefficients in float32 (" f32").
+    **{f"implicit dashpots K={k} relaxation {r}{tag}": ({"bond_damping": "implicit", "solver": jc.Solver(
+        max_iter=k, relaxation=r, coefficients=c)}, {})
+       for k in (25, 35, 50, 100) for r in (1.3, 1.5, 1.7, 1.9) for tag, c in (("", "float64"), (" f32", "float32"))},
+    "implicit dashpots K=25": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=25)}, {}),
+    "implicit dashpots K=50 jacobi": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=50, method="jacobi")}, {}),
+    "implicit dashpots K=50 global restart": ({"bond_damping": "implicit",
+                                               "solver": jc.Solver(max_iter=50, restart="global")}, {}),
     "float32": ({"dtype": "float32"}, {}),
     "implicit dashpots K=500 float32": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=500),
                                          "dtype": "float32"}, {}),

@@ -240,7 +240,7 @@ def _cmd_info(args) -> int:
 
 def _cmd_reproduce(args) -> int:
     from .study.report import write_report
-    from .study.study import PAPER_ALPHAS, PARTIAL_STUDY, Study, run_study
+    from .study.study import PAPER_ALPHAS, PARTIAL_STUDY, Study, run_study, study_solvers
 
     if args.study is not None:
         # Today's crack rules, applied to the saved break records.
@@ -259,7 +259,8 @@ def _cmd_reproduce(args) -> int:
     partial = pathlib.Path(args.out) / PARTIAL_STUDY
     planned = Study(cells=args.cells, replicates=args.replicates, alphas=alphas, sizes=sizes, runs=[], wall_time=0.0,
                     cases=cases, max_displacement=args.max_displacement, bond_damping=args.bond_damping,
-                    coefficients=args.coefficients)
+                    coefficients=args.coefficients,
+                    solvers=study_solvers(cases, args.bond_damping, args.coefficients))
     before = None
     if partial.exists():
         if not args.resume:

@@ -16,7 +16,7 @@ from jaxcrush.study.claims import CLAIMS, evaluate_claims
 from jaxcrush.cli import main
 from jaxcrush.study.pictures import scene_groups
 from jaxcrush.study.report import FIGURES, write_report
-from jaxcrush.study.study import PARTIAL_STUDY, Study, run_key, run_study
+from jaxcrush.study.study import PARTIAL_STUDY, Study, run_key, run_study, study_solvers
 
 
 @pytest.fixture(scope="module")
@@ -242,7 +242,33 @@ def test_resume_refuses_a_partial_study_run_to_another_cap(tmp_path, capsys):
     np.savez(tmp_path / "old.npz", meta=np.array(json.dumps(meta)))
     old = Study.load(tmp_path / "old.npz")
     assert old.max_displacement == RunControl.max_displacement and old.bond_damping is None
-    assert old.coefficients == "float64"
+    assert old.coefficients == "float64" and old.solvers is None
+
+
+def test_resume_refuses_a_partial_study_of_another_default_solver(tmp_path, capsys, monkeypatch):
+    # Fast: a study keeps each case's solver settings (the defaults it ran with), so a partial
+    # study from before a default changed is not resumed with the new one.
+    import jaxcrush as jc
+    import jaxcrush._scene as scene_module
+
+    solvers = study_solvers(("B",), None, "float64")
+    assert sorted(solvers) == ["A", "B"]  # case A: the four-contact runs
+    for case in "AB":
+        assert jc.Solver(**solvers[case]) == jc.default_solver(case)
+    out = tmp_path / "rep"
+    out.mkdir()
+    Study(cells=20, replicates=1, alphas=(0.0,), sizes=(), runs=[], wall_time=1.0, cases=("B",),
+          solvers=solvers).save(out / PARTIAL_STUDY)
+    assert Study.load(out / PARTIAL_STUDY).solvers == solvers
+    before = solvers["B"]["max_iter"]
+    monkeypatch.setitem(scene_module.DEFAULT_ITERATIONS, ("B", "implicit"), 3 * before)
+    args = ["reproduce", "--cells", "20", "--replicates", "1", "--alphas", "0", "--cases", "B", "--out", str(out),
+            "--resume"]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "was written for another study" in err and f"'max_iter': {before}," in err
+    assert f"'max_iter': {3 * before}," in err
+    assert sorted(p.name for p in out.iterdir()) == [PARTIAL_STUDY]
 
 
 def test_resume_refuses_a_partial_study_of_other_bond_damping(tmp_path, capsys):
@@ -282,6 +308,7 @@ def test_a_study_with_float32_coefficients_sets_them_in_every_scene(monkeypatch,
     monkeypatch.setattr(study_module, "summarise", summarise)
     study = run_study(20, 1, alphas=(0.0, 0.5), cases=("A", "B"), log=lambda *_: None, coefficients="float32")
     assert study.coefficients == "float32"
+    assert study.solvers == study_solvers(("A", "B"), None, "float32")
     assert len(seen) == 7  # 2 alphas x 2 cases, the four-contact run and its two shifted ones
     for m in seen:
         assert m.scene.solver == jc.default_solver(m.scene.case, coefficients="float32"), m.label
@@ -314,7 +341,9 @@ def test_a_study_with_implicit_dashpots_runs_them_in_every_run(tmp_path):
             alone.wall_normal_force, run.wall_normal_force, rtol=1e-9, atol=1e-12 * run.fmax)
         assert close == same, damping
     path = write_report(study, tmp_path)
-    assert "bond dashpots: implicit in every run." in path.read_text()
+    text = path.read_text()
+    assert "bond dashpots: implicit in every run;" in text
+    assert f"case B: apgd {jc.default_solver('B').max_iter} iterations per step, relaxation 1." in text
 
 
 def test_the_pattern_claims_judge_case_a_runs_only():

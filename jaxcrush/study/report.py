@@ -149,8 +149,10 @@ def write_report(study, out) -> pathlib.Path:
         f"of its peak force or at {study.max_displacement:g} d of top displacement; {len(study.runs)} runs in "
         f"{study.wall_time:.0f} s; bond dashpots: "
         + (f"{study.bond_damping} in every run" if study.bond_damping else "each case's default")
-        + ("; the solve's row coefficients in float32 (`Solver.coefficients`)." if study.coefficients == "float32"
-           else "."),
+        + ("; the solve's row coefficients in float32 (`Solver.coefficients`)" if study.coefficients == "float32"
+           else "")
+        + "".join(f"; case {case}: {v['method']} {v['max_iter']} iterations per step, relaxation {v['relaxation']:g}"
+                  for case, v in (study.solvers or {}).items()) + ".",
         f"Command: `{study.command}`" if study.command else "", "",
         "| # | claim of the paper | evidence | verdict | pictures of the runs judged |", "|---|---|---|---|---|",
     ]

@@ -23,12 +23,12 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from .._result import FIRST_PEAK_DROP, RunControl
-from .._scene import _BOND_DAMPING as BOND_DAMPING, _COEFFICIENTS as COEFFICIENTS, Scene, default_solver
+from .._scene import _BOND_DAMPING as BOND_DAMPING, _COEFFICIENTS as COEFFICIENTS, Scene, Solver, default_solver
 from ..grain.tessellation import tessellate_cylinder
 from ..run.ensemble import Member, simulate_ensemble
 from .analysis import broken_before, classify_pattern, damage_zone_width, percolation
 
-__all__ = ["PAPER_ALPHAS", "PARTIAL_STUDY", "RunSummary", "Study", "run_key", "run_study"]
+__all__ = ["PAPER_ALPHAS", "PARTIAL_STUDY", "RunSummary", "Study", "run_key", "run_study", "study_solvers"]
 
 PAPER_ALPHAS = tuple(k * math.pi / 18 for k in range(7))  # 0 to pi/3 in steps of pi/18
 PARTIAL_STUDY = "study.partial.npz"  # an interrupted study's finished runs, in its output directory
@@ -87,6 +87,9 @@ class Study:
     max_displacement: float = RunControl.max_displacement  # every run's cap on the top displacement (d)
     bond_damping: str | None = None  # every run's Scene.bond_damping (None: each case's default)
     coefficients: str = "float64"  # every run's Solver.coefficients
+    # Per case, the solver settings its runs used (``study_solvers``); None: not recorded
+    # (studies saved before 2026-12-24).
+    solvers: dict | None = None
 
     def configuration(self) -> dict:
         """What decides which runs the study has (``run_study``'s arguments): two studies
@@ -94,7 +97,7 @@ class Study:
         return dict(cells=self.cells, replicates=self.replicates, alphas=[float(a) for a in self.alphas],
                     sizes=[int(n) for n in self.sizes], cases=list(self.cases),
                     max_displacement=float(self.max_displacement), bond_damping=self.bond_damping,
-                    coefficients=self.coefficients)
+                    coefficients=self.coefficients, solvers=self.solvers)
 
     def replace_runs(self, runs, **changes) -> "Study":
         """A copy with ``runs`` (and any other field in ``changes``)."""
@@ -131,7 +134,7 @@ class Study:
     def save(self, path) -> None:
         """Write the study to ``path`` (.npz, no pickles), atomically; ``Study.load`` reads it."""
         meta = {k: getattr(self, k) for k in ("cells", "replicates", "alphas", "sizes", "wall_time", "command",
-                                               "cases", "max_displacement", "bond_damping", "coefficients")}
+                                               "cases", "max_displacement", "bond_damping", "coefficients", "solvers")}
         arrays = {"meta": np.array(json.dumps(meta))}
         for i, run in enumerate(self.runs):
             for field in dataclasses.fields(RunSummary):
@@ -163,7 +166,22 @@ class Study:
         return cls(cells=meta["cells"], replicates=meta["replicates"], alphas=tuple(meta["alphas"]),
                    sizes=tuple(meta["sizes"]), runs=runs, wall_time=meta["wall_time"], command=meta["command"],
                    cases=tuple(cases), max_displacement=meta.get("max_displacement", RunControl.max_displacement),
-                   bond_damping=meta.get("bond_damping"), coefficients=meta.get("coefficients", "float64"))
+                   bond_damping=meta.get("bond_damping"), coefficients=meta.get("coefficients", "float64"),
+                   solvers=meta.get("solvers"))
+
+
+def study_solvers(cases: Sequence[str], bond_damping: str | None, coefficients: str) -> dict:
+    """``{case: settings}``: the contact solver's settings that decide the results of a study's
+    runs of each case (its alpha sweep's ``cases`` and case A, which the size sweep and the
+    four-contact runs use): the case's ``default_solver`` with the study's bond damping and
+    coefficients, without ``kernel`` (every kernel computes the same iterates) and
+    ``derivative`` (it changes derivatives only). Kept in the study, so that a resumed study
+    refuses to mix runs of different solvers when a default has changed in between."""
+    out = {}
+    for case in sorted(set(cases) | {"A"}):
+        solver = dataclasses.asdict(default_solver(case, bond_damping, coefficients=coefficients))
+        out[case] = {k: v for k, v in solver.items() if k not in ("kernel", "derivative")}
+    return out
 
 
 def _restore(name, array):
@@ -248,8 +266,8 @@ def run_study(cells: int, replicates: int, alphas: Sequence[float] = PAPER_ALPHA
     ``bond_damping``: every scene's ``Scene.bond_damping`` (None: each case's default, implicit
     in both; "explicit", the paper's scheme, takes ~8x the iteration-steps in case B: what it
     costs and how far it moves Fmax, benchmarks/RESULTS.md, "Case B: time step and iterations");
-    ``coefficients``: every scene's ``Solver.coefficients`` (with the case's default solver
-    otherwise).
+    ``coefficients``: every scene's ``Solver.coefficients``; each case's runs take the solver
+    of ``study_solvers`` (its default solver), which the study keeps.
 
     ``previous``: runs of an interrupted study with the same configuration
     (``Study.configuration``), kept as they are and not run again (matched by ``run_key``;
@@ -286,12 +304,12 @@ def run_study(cells: int, replicates: int, alphas: Sequence[float] = PAPER_ALPHA
     if coefficients not in COEFFICIENTS:
         raise ValueError(f"coefficients must be one of {COEFFICIENTS}, got {coefficients!r}")
 
+    solvers = study_solvers(cases, bond_damping, coefficients)
+
     def settings(case):
         """The scene settings every run of ``case`` shares."""
         out = {} if bond_damping is None else {"bond_damping": bond_damping}
-        if coefficients != "float64":
-            out["solver"] = default_solver(case, bond_damping, coefficients=coefficients)
-        return out
+        return dict(out, solver=Solver(**solvers[case]))
 
     # Run on until the force has all but vanished: the crack percolates after the peak.
     control = dict(progress=False, stop_after_peak=0.05, batch_size=batch_size, max_displacement=max_displacement,
@@ -343,4 +361,5 @@ def run_study(cells: int, replicates: int, alphas: Sequence[float] = PAPER_ALPHA
                   ("four", "A", four_alpha, rep, shift)) for rep in range(replicates) for shift in (1.0, 0.1)])
     return Study(cells=cells, replicates=replicates, alphas=alphas, sizes=tuple(sizes), runs=runs,
                  wall_time=time.perf_counter() - t0, cases=cases, max_displacement=max_displacement,
-                 bond_damping=bond_damping, coefficients=coefficients)
+                 bond_damping=bond_damping, coefficients=coefficients,
+                 solvers=solvers)
