@@ -120,7 +120,7 @@ VARIANTS = {
     # fewer iterations with a longer step"), with the rows' coefficients in float32 (" f32").
     **{f"implicit dashpots K={k} relaxation {r}{tag}": ({"bond_damping": "implicit", "solver": jc.Solver(
         max_iter=k, relaxation=r, coefficients=c)}, {})
-       for k in (25, 35, 50, 100) for r in (1.3, 1.5, 1.7, 1.9) for tag, c in (("", "float64"), (" f32", "float32"))},
+       for k in (25, 35, 50, 100, 200, 300) for r in (1.3, 1.5, 1.7, 1.9) for tag, c in (("", "float64"), (" f32", "float32"))},
     "implicit dashpots K=25": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=25)}, {}),
     "implicit dashpots K=50 jacobi": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=50, method="jacobi")}, {}),
     "implicit dashpots K=50 global restart": ({"bond_damping": "implicit",

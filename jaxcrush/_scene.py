@@ -9,12 +9,16 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import warnings
 
 from ._checks import check_integer, check_real
 
 __all__ = ["Wall", "Solver", "Scene", "default_bond_forces", "default_bond_damping", "default_solver", "DEFAULT_ITERATIONS"]
 
 _CASES = ("A", "B")
+# Nesterov's iteration on a quadratic stays stable for any momentum while the step times the
+# mode's eigenvalue is below 4/3 (the Solver docstring); lambda_max bounds the active rows'.
+APGD_STABLE_RELAXATION = 4.0 / 3.0
 _METHODS = ("jacobi", "apgd", "chebyshev")
 _DERIVATIVES = ("unrolled", "implicit")
 _RESTARTS = ("point", "global")
@@ -82,9 +86,16 @@ class Solver:
             0 (default) runs ``max_iter`` iterations and compiles no stopping test (the
             change falls only ~1/k, a poor test: docs/model.md section 6).
         relaxation: the step is ``relaxation / lambda_max(D^-1 W)`` (D the diagonal of the
-            Delassus operator W, scaled by multiplicity); must lie in (0, 2) for Jacobi to
-            converge on the frictionless problem, and at most 1 for APGD. Default: 1.9 for
-            Jacobi, 1.0 for APGD and Chebyshev. With friction a point's three rows share the
+            Delassus operator W, scaled by multiplicity, lambda_max that of every row in the
+            reference configuration, an upper bound for a step's active rows); must lie in
+            (0, 2) for Jacobi to converge on the frictionless problem. APGD's textbook step is
+            1 (1 / L); on the frictionless problem its momentum stays stable up to 4/3 (on a
+            mode of eigenvalue lambda the iteration's roots stay inside the unit circle for
+            every momentum weight while relaxation x lambda / lambda_max < 4/3), and a longer
+            step converges the slow global modes faster: in case A 50 iterations at 1.3 come
+            closer to the default's 200 than 50 at 1 (benchmarks/RESULTS.md, "Case A: fewer
+            iterations with a longer step"); above 4/3 APGD warns (case-A runs diverge at
+            1.7). Default: 1.9 for Jacobi, 1.0 for APGD and Chebyshev. With friction a point's three rows share the
             step of its normal row (a scalar per point keeps the fixed points of De Saxce's
             form), while lambda_max is that of each row's own diagonal: the tangential rows
             then step further than 1 / L where their diagonal exceeds the normal one, which
@@ -163,6 +174,10 @@ class Solver:
         check_integer("solver max_iter", self.max_iter, 1)
         check_real("solver tol", self.tol, low=0.0, low_open=False)
         check_real("solver relaxation", self.relaxation, low=0.0, high=2.0)
+        if self.method == "apgd" and self.relaxation > APGD_STABLE_RELAXATION:
+            warnings.warn(f"APGD with relaxation {self.relaxation:g} > 4/3 lies outside the step's stability bound: "
+                          "a run may diverge, or break its grain without a non-finite number (benchmarks/RESULTS.md, "
+                          "\"Case A: fewer iterations with a longer step\")", RuntimeWarning, stacklevel=3)
         check_real("solver spectral_radius", self.spectral_radius, low=0.0, high=1.0)
         check_integer("solver delay", self.delay, 0)
 

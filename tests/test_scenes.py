@@ -51,6 +51,19 @@ def test_impossible_scenes_are_refused(make, match):
         make()
 
 
+def test_apgd_warns_above_its_stable_step_only():
+    # Nesterov's momentum is stable on the quadratic problem while relaxation < 4/3; Jacobi's
+    # bound is 2, and both refuse 2 and above.
+    import warnings
+
+    with pytest.warns(RuntimeWarning, match="relaxation 1.5 > 4/3"):
+        jc.Solver(max_iter=50, relaxation=1.5)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        jc.Solver(max_iter=50, relaxation=1.3)
+        jc.Solver(method="jacobi", relaxation=1.9)
+
+
 def test_the_default_numerics_follow_the_case():
     # Issue 4's grid (benchmarks/RESULTS.md): case A defaults to implicit dashpots (the
     # fastest setting within 1 % / 2 % of the reference there), whose solve needs more
