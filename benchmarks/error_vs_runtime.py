@@ -32,6 +32,7 @@ import json
 import math
 import pathlib
 import re
+import warnings
 
 import numpy as np
 
@@ -41,6 +42,14 @@ from jaxcrush.model.prepare import DT_SAFETY
 from _machine import describe_machine
 
 SCENES = {"alpha0": 0.0, "alpha60": math.pi / 3}
+
+def _long_step(**fields) -> jc.Solver:
+    """A ``Solver`` whose relaxation may lie beyond APGD's stable 4/3: these variants measure
+    where it fails, so its warning is not repeated each time the table is built."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return jc.Solver(**fields)
+
 
 # name -> (Scene overrides, simulate keyword arguments). Every variant but "default" (the
 # library's defaults) changes the paper's explicit scheme with its default solver.
@@ -118,7 +127,7 @@ VARIANTS = {
        for k in (200, 300, 400, 500, 600, 800, 1000) for tag, kwargs in (("", {}), (" dt/2", {"dt_safety": DT_SAFETY / 2}))},
     # Fewer iterations with a longer step (Solver.relaxation above APGD's 1; RESULTS.md, "Case A:
     # fewer iterations with a longer step"), with the rows' coefficients in float32 (" f32").
-    **{f"implicit dashpots K={k} relaxation {r}{tag}": ({"bond_damping": "implicit", "solver": jc.Solver(
+    **{f"implicit dashpots K={k} relaxation {r}{tag}": ({"bond_damping": "implicit", "solver": _long_step(
         max_iter=k, relaxation=r, coefficients=c)}, {})
        for k in (25, 35, 50, 100, 200, 300) for r in (1.3, 1.5, 1.7, 1.9) for tag, c in (("", "float64"), (" f32", "float32"))},
     "implicit dashpots K=25": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=25)}, {}),
