@@ -63,6 +63,8 @@ def test_run_control_accepts_exactly_the_valid_values(name, value):
     _accepted_iff_valid(lambda: jc.RunControl(**{name: value}), name, value, RUN_CONTROL[name](value))
 
 
+# APGD above its stable step (4/3) is accepted with a warning (tested in test_scenes.py).
+@pytest.mark.filterwarnings("ignore:APGD with relaxation")
 @settings(max_examples=300, deadline=None)
 @given(name=st.sampled_from(sorted(SOLVER)), value=VALUES)
 def test_solver_accepts_exactly_the_valid_values(name, value):
