@@ -95,8 +95,8 @@ class Solver:
             step converges the slow global modes faster: in case A 50 iterations at 1.3 come
             closer to the default's 200 than 50 at 1 (benchmarks/RESULTS.md, "Case A: fewer
             iterations with a longer step"); above 4/3 APGD warns (case-A runs diverge at
-            1.7). Default: 1.9 for Jacobi, 1.0 for APGD and Chebyshev. With friction a point's three rows share the
-            step of its normal row (a scalar per point keeps the fixed points of De Saxce's
+            1.7). Default: 1.9 for Jacobi, 1.0 for APGD and Chebyshev. With friction a point's
+            three rows share the step of its normal row (a scalar per point keeps the fixed points of De Saxce's
             form), while lambda_max is that of each row's own diagonal: the tangential rows
             then step further than 1 / L where their diagonal exceeds the normal one, which
             converges a frictional step faster than the consistent, shorter step
