@@ -267,6 +267,13 @@ def _cmd_reproduce(args) -> int:
             raise ValueError(f"{partial} holds an interrupted study; pass --resume to run only its missing runs, "
                              "or remove it")
         before = Study.load(partial)
+        if before.solvers is not None:
+            # The runs still to do take the solvers of those kept, so that one study has one solver
+            # per case even when a default has changed since it started.
+            if before.solvers != planned.solvers:
+                print(f"the runs to do take the solvers of those kept ({before.solvers}), not today's defaults "
+                      f"({planned.solvers})")
+            planned = planned.replace_runs([], solvers=before.solvers)
         if before.configuration() != planned.configuration():
             raise ValueError(f"{partial} was written for another study ({before.configuration()}); --resume needs "
                              f"the same arguments ({planned.configuration()})")
@@ -286,7 +293,8 @@ def _cmd_reproduce(args) -> int:
     try:
         study = run_study(args.cells, args.replicates, alphas=alphas, sizes=sizes, cases=cases,
                           batch_size=args.batch_size, max_displacement=args.max_displacement,
-                          bond_damping=args.bond_damping, coefficients=args.coefficients, processes=_layout(args),
+                          bond_damping=args.bond_damping, coefficients=args.coefficients, solvers=planned.solvers,
+                          processes=_layout(args),
                           previous=kept.copy(),
                           on_summary=keep)
     except KeyboardInterrupt:
@@ -383,7 +391,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="redraw the figures and report.md from a saved study.npz instead of running")
     rep.add_argument("--resume", action="store_true",
                      help="finish an interrupted study: run only the runs missing from the partial study it left "
-                          "in --out (the same arguments)")
+                          "in --out (the same arguments), with the solvers its kept runs used")
     rep.add_argument("--command-line", default=None, help=argparse.SUPPRESS)
     rep.set_defaults(func=_cmd_reproduce)
     return parser

@@ -245,11 +245,14 @@ def test_resume_refuses_a_partial_study_run_to_another_cap(tmp_path, capsys):
     assert old.coefficients == "float64" and old.solvers is None
 
 
-def test_resume_refuses_a_partial_study_of_another_default_solver(tmp_path, capsys, monkeypatch):
-    # Fast: a study keeps each case's solver settings (the defaults it ran with), so a partial
-    # study from before a default changed is not resumed with the new one.
+def test_resume_runs_the_rest_with_the_solvers_of_the_partial_study(tmp_path, capsys, monkeypatch):
+    # Fast: run_study and the report are replaced by recorders. A study keeps each case's
+    # solver settings (the defaults it ran with), so a partial study from before a default
+    # changed is resumed with its own solvers, not the new default: one solver per case.
     import jaxcrush as jc
     import jaxcrush._scene as scene_module
+    from jaxcrush.study import report as report_module
+    from jaxcrush.study import study as study_module
 
     solvers = study_solvers(("B",), None, "float64")
     assert sorted(solvers) == ["A", "B"]  # case A: the four-contact runs
@@ -262,13 +265,54 @@ def test_resume_refuses_a_partial_study_of_another_default_solver(tmp_path, caps
     assert Study.load(out / PARTIAL_STUDY).solvers == solvers
     before = solvers["B"]["max_iter"]
     monkeypatch.setitem(scene_module.DEFAULT_ITERATIONS, ("B", "implicit"), 3 * before)
-    args = ["reproduce", "--cells", "20", "--replicates", "1", "--alphas", "0", "--cases", "B", "--out", str(out),
-            "--resume"]
-    assert main(args) == 2
-    err = capsys.readouterr().err
-    assert "was written for another study" in err and f"'max_iter': {before}," in err
-    assert f"'max_iter': {3 * before}," in err
-    assert sorted(p.name for p in out.iterdir()) == [PARTIAL_STUDY]
+    seen = {}
+
+    def recording_study(*args, **kwargs):
+        seen.update(kwargs)
+        return Study(cells=20, replicates=1, alphas=(0.0,), sizes=(), runs=[], wall_time=0.0, cases=("B",),
+                     solvers=kwargs["solvers"])
+
+    monkeypatch.setattr(study_module, "run_study", recording_study)
+    monkeypatch.setattr(report_module, "write_report", lambda study, out: pathlib.Path(out) / "report.md")
+    args = ["reproduce", "--cells", "20", "--replicates", "1", "--alphas", "0", "--cases", "B", "--out", str(out)]
+    assert main(args + ["--resume"]) == 0
+    printed = capsys.readouterr().out
+    assert seen["solvers"] == solvers and seen["solvers"]["B"]["max_iter"] == before
+    assert "take the solvers of those kept" in printed and f"'max_iter': {3 * before}," in printed
+    # A partial study that recorded no solvers (written before they were kept) is refused.
+    Study(cells=20, replicates=1, alphas=(0.0,), sizes=(), runs=[], wall_time=1.0, cases=("B",)).save(out / PARTIAL_STUDY)
+    seen.clear()
+    assert main(args + ["--resume"]) == 2
+    assert "was written for another study" in capsys.readouterr().err and not seen
+
+
+def test_run_study_takes_the_solvers_it_is_given(monkeypatch):
+    # Fast: the ensemble is replaced by one that records its members and runs nothing.
+    import jaxcrush as jc
+    from jaxcrush.study import study as study_module
+
+    seen = []
+
+    def ensemble(members, on_result, **_):
+        seen.extend(members)
+        for i in range(len(members)):
+            on_result(i, types.SimpleNamespace(wall_time=0.0))
+
+    monkeypatch.setattr(study_module, "simulate_ensemble", ensemble)
+    monkeypatch.setattr(study_module, "summarise", lambda tess, res, kind, case, alpha, rep, shift: types.SimpleNamespace(
+        kind=kind, replicate=rep, fmax=1.0, delta_crit=1e-3, pattern="-"))
+    solvers = study_solvers(("B",), None, "float64")
+    solvers["A"] = dict(solvers["A"], max_iter=7)
+    study = run_study(20, 1, alphas=(0.0,), cases=("B",), log=lambda *_: None, solvers=solvers)
+    assert study.solvers == solvers
+    assert {m.scene.case: m.scene.solver.max_iter for m in seen} == {"A": 7, "B": solvers["B"]["max_iter"]}
+    for bad, match in [({"B": solvers["B"]}, "map each of the study's cases"),
+                       (dict(solvers, A=dict(solvers["A"], max_iter=0)), "max_iter"),
+                       (dict(solvers, A=dict(solvers["A"], speed=1)), "speed"),
+                       (dict(solvers, B=dict(solvers["B"], coefficients="float32")), "coefficients 'float32'")]:
+        with pytest.raises((ValueError, TypeError), match=match):
+            run_study(20, 1, alphas=(0.0,), cases=("B",), log=lambda *_: None, solvers=bad)
+    assert len(seen) == 4  # the alpha run, the four-contact run and its two shifted ones: none of the refused
 
 
 def test_resume_refuses_a_partial_study_of_other_bond_damping(tmp_path, capsys):

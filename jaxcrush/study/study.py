@@ -184,6 +184,23 @@ def study_solvers(cases: Sequence[str], bond_damping: str | None, coefficients: 
     return out
 
 
+def _checked_solvers(solvers, cases: Sequence[str], coefficients: str) -> dict:
+    """``solvers`` (``run_study``'s), refused unless it names a valid solver for every case the
+    study runs with the study's coefficients."""
+    needed = sorted(set(cases) | {"A"})
+    if not isinstance(solvers, dict) or sorted(solvers) != needed:
+        raise ValueError(f"solvers must map each of the study's cases {needed} (case A: the size sweep and the "
+                         f"four-contact runs) to solver settings, got {solvers!r}")
+    for case, settings in solvers.items():
+        if not isinstance(settings, dict):
+            raise ValueError(f"solvers[{case!r}] must be a dict of Solver fields, got {settings!r}")
+        Solver(**settings)  # refuses an unknown field or a bad value
+        if settings.get("coefficients", "float64") != coefficients:
+            raise ValueError(f"solvers[{case!r}] has coefficients {settings.get('coefficients', 'float64')!r}, "
+                             f"the study {coefficients!r}")
+    return {case: dict(solvers[case]) for case in needed}
+
+
 def _restore(name, array):
     if name == "wall_names":
         return tuple(str(x) for x in array)
@@ -258,16 +275,19 @@ def _scene_alpha(kind, alpha):
 def run_study(cells: int, replicates: int, alphas: Sequence[float] = PAPER_ALPHAS, sizes: Sequence[int] = (),
               four_alpha: float = math.pi / 4, cases: Sequence[str] = ("A", "B"), log: Callable[[str], None] = print,
               batch_size: int | None = None, max_displacement: float = RunControl.max_displacement,
-              bond_damping: str | None = None, coefficients: str = "float64", previous: Sequence[RunSummary] = (),
-              on_summary: Callable[[RunSummary], None] | None = None, **run_control) -> Study:
+              bond_damping: str | None = None, coefficients: str = "float64", solvers: dict | None = None,
+              previous: Sequence[RunSummary] = (), on_summary: Callable[[RunSummary], None] | None = None, **run_control) -> Study:
     """Run the study; ``cases``: the alpha sweep's material cases; ``sizes`` adds the size
     sweep (alpha = 0, case A) at those N; ``max_displacement``: every run's cap on the top
     displacement (d; a run also stops once the force has fallen to 5 % of its peak);
     ``bond_damping``: every scene's ``Scene.bond_damping`` (None: each case's default, implicit
     in both; "explicit", the paper's scheme, takes ~8x the iteration-steps in case B: what it
     costs and how far it moves Fmax, benchmarks/RESULTS.md, "Case B: time step and iterations");
-    ``coefficients``: every scene's ``Solver.coefficients``; each case's runs take the solver
-    of ``study_solvers`` (its default solver), which the study keeps.
+    ``coefficients``: every scene's ``Solver.coefficients``; ``solvers``: per case, the solver
+    settings its runs take (``study_solvers``'s form, e.g. those an interrupted study recorded,
+    so that its resumed runs use its solvers after a default has changed); None:
+    ``study_solvers(cases, bond_damping, coefficients)``, each case's default solver. The study
+    keeps them.
 
     ``previous``: runs of an interrupted study with the same configuration
     (``Study.configuration``), kept as they are and not run again (matched by ``run_key``;
@@ -304,7 +324,8 @@ def run_study(cells: int, replicates: int, alphas: Sequence[float] = PAPER_ALPHA
     if coefficients not in COEFFICIENTS:
         raise ValueError(f"coefficients must be one of {COEFFICIENTS}, got {coefficients!r}")
 
-    solvers = study_solvers(cases, bond_damping, coefficients)
+    solvers = study_solvers(cases, bond_damping, coefficients) if solvers is None else _checked_solvers(
+        solvers, cases, coefficients)
 
     def settings(case):
         """The scene settings every run of ``case`` shares."""
