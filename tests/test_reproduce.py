@@ -288,7 +288,6 @@ def test_resume_runs_the_rest_with_the_solvers_of_the_partial_study(tmp_path, ca
 
 def test_run_study_takes_the_solvers_it_is_given(monkeypatch):
     # Fast: the ensemble is replaced by one that records its members and runs nothing.
-    import jaxcrush as jc
     from jaxcrush.study import study as study_module
 
     seen = []
