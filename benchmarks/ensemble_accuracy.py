@@ -29,7 +29,7 @@ import numpy as np
 
 import jaxcrush as jc
 
-from _log import append_row, done_keys, read_rows
+from _log import append_row, read_rows
 from _machine import describe_machine
 from error_vs_runtime import SCENES, VARIANTS, broken_by_peak, make_scene
 
@@ -63,14 +63,31 @@ def member(tess, alpha, case, name, max_displacement, checkpoint=None):
     res = jc.simulate(tess, scene, max_displacement=max_displacement,
                       stop_after_peak=0.5, progress=False, checkpoint=checkpoint, checkpoint_every=1, **kwargs)
     return dict(variant=name, fmax=res.fmax, delta_crit=res.delta_crit, steps=res.steps, dt=res.dt,
-                max_iter=scene.solver.max_iter,
+                max_iter=scene.solver.max_iter, relaxation=scene.solver.relaxation,
                 wall_s=res.wall_time, compile_s=res.compile_time, status=res.status,
                 top_displacement=res.top_displacement.tolist(), force=res.wall_normal_force[:, 0].tolist(),
                 broken_by_peak=np.flatnonzero(broken_by_peak(res)).tolist())
 
 
+def solver_of(name, case, scene_name):
+    """``(max_iter, relaxation)`` of a variant's solver in today's code."""
+    overrides, _ = setting(name, case)
+    solver = make_scene(SCENES[scene_name], case, **overrides).solver
+    return solver.max_iter, solver.relaxation
+
+
 def run_members(args):
-    done = done_keys(args.json, lambda r: (r["cells"], r["scene"], r["case"], r["seed"], r["variant"]))
+    done = {(r["cells"], r["scene"], r["case"], r["seed"], r["variant"]): r for r in read_rows(args.json)}
+    # A log's member is skipped only if today's variant runs the solver it ran (a default that has
+    # changed since, e.g. case A's APGD 200 -> 100 at relaxation 1.3 on 2026-12-24, is refused).
+    for name in args.variants:
+        today = solver_of(name, args.case, args.scene)
+        for key, r in done.items():
+            if key[:3] == (args.cells, args.scene, args.case) and key[4] == name and \
+                    (r["max_iter"], r.get("relaxation", today[1])) != today:
+                raise SystemExit(f"{args.json} holds {name!r} for seed {key[3]} with APGD {r['max_iter']} at "
+                                 f"relaxation {r.get('relaxation', 'unlogged')}, today's {name!r} is {today}: name "
+                                 "a variant of fixed settings, or log to another file")
     machine = describe_machine().lstrip("# ")
     print(machine, flush=True)
     for seed in args.seeds:
@@ -103,18 +120,9 @@ def paired(run, ref) -> dict:
                 broken=len(a ^ b) / max(len(a | b), 1))
 
 
-def iterations(row) -> int:
-    """The contact-solver iterations per step of a logged member: as logged, or (rows logged
-    before the count was) its variant's count in today's code."""
-    if "max_iter" in row:
-        return row["max_iter"]
-    overrides, _ = setting(row["variant"], row["case"])
-    return make_scene(SCENES[row["scene"]], row["case"], **overrides).solver.max_iter
-
-
 def per_displacement(row, what) -> float:
     """``what`` ("steps", "wall_s" or "work": steps x iterations) per 1e-3 d of loading."""
-    amount = row["steps"] * iterations(row) if what == "work" else row[what]
+    amount = row["steps"] * row["max_iter"] if what == "work" else row[what]
     return amount / (row["top_displacement"][-1] / 1e-3)
 
 
