@@ -13,7 +13,7 @@ import warnings
 
 from ._checks import check_integer, check_real
 
-__all__ = ["Wall", "Solver", "Scene", "default_bond_forces", "default_bond_damping", "default_solver", "DEFAULT_ITERATIONS"]
+__all__ = ["Wall", "Solver", "Scene", "default_bond_forces", "default_bond_damping", "default_solver", "DEFAULT_SOLVERS"]
 
 _CASES = ("A", "B")
 # Nesterov's iteration on a quadratic stays stable for any momentum while the step times the
@@ -80,8 +80,8 @@ class Solver:
     Args:
         max_iter: iteration cap per time step (the loop is fixed-length and freezes once
             converged, so that it vmaps and differentiates). A ``Scene`` given no solver
-            takes ``default_solver(case, bond_damping)``, whose counts are the table
-            ``DEFAULT_ITERATIONS``.
+            takes ``default_solver(case, bond_damping)``, whose settings are the table
+            ``DEFAULT_SOLVERS``.
         tol: stop when the relative impulse change ``|P_k+1 - P_k| / |P_k+1|`` falls below it;
             0 (default) runs ``max_iter`` iterations and compiles no stopping test (the
             change falls only ~1/k, a poor test: docs/model.md section 6).
@@ -246,7 +246,7 @@ class Scene:
             same solve (a compliance term on each row), so dt is not reduced; kappa -> infinity
             recovers the rigid model. Wall contacts stay rigid. Needs the gap law.
         solver: contact-solver settings; default ``default_solver(case, bond_damping, bond_springs)``: APGD
-            with the iteration count of ``DEFAULT_ITERATIONS`` (case B's frictional network
+            with the settings of ``DEFAULT_SOLVERS`` (case B's frictional network
             needs several times case A's; benchmarks/RESULTS.md, "Error against run time").
         gravity: a body acceleration (units of d / tau^2), or None (the paper's scenes: no
             gravity term is compiled).
@@ -417,12 +417,16 @@ _CASE_FORCES = {"A": "energy", "B": "points"}
 # dashpots are within the round-off scatter of the explicit scheme on Fmax at 8.5x fewer
 # iteration-steps).
 _CASE_DAMPING = {"A": "implicit", "B": "implicit"}
-# APGD iterations per step of the default solver, per (case, bond damping): the one home of
-# these counts (chosen on the error-against-run-time study, benchmarks/RESULTS.md).
-# The key is the bond scheme: the bond damping, or "implicit springs" (Scene.bond_springs, whose
-# stiff bond rows need more iterations at their longer step: RESULTS.md, "Implicit springs").
-DEFAULT_ITERATIONS = {("A", "implicit"): 200, ("A", "explicit"): 100, ("B", "implicit"): 500,
-                      ("B", "explicit"): 1000, ("A", "implicit springs"): 400, ("B", "implicit springs"): 800}
+# The default solver's settings per (case, bond scheme), Solver fields over their own defaults
+# (APGD): the one home of these choices, made on paired-seed ensembles (benchmarks/RESULTS.md,
+# "Error against run time", "Case A: fewer iterations with a longer step" for case A's 100
+# iterations at relaxation 1.3, since 2026-12-24: within 0.2 % of APGD 200 on Fmax at N = 500 and
+# 2000 at half its iteration-steps). The key's scheme is the bond damping, or "implicit springs"
+# (Scene.bond_springs, whose stiff bond rows need more iterations at their longer step: RESULTS.md,
+# "Implicit springs").
+DEFAULT_SOLVERS = {("A", "implicit"): {"max_iter": 100, "relaxation": 1.3}, ("A", "explicit"): {"max_iter": 100},
+                   ("B", "implicit"): {"max_iter": 500}, ("B", "explicit"): {"max_iter": 1000},
+                   ("A", "implicit springs"): {"max_iter": 400}, ("B", "implicit springs"): {"max_iter": 800}}
 
 
 def default_bond_forces(case: str) -> str:
@@ -442,8 +446,9 @@ def default_bond_damping(case: str) -> str:
 def default_solver(case: str, bond_damping: str | None = None, bond_springs: str | None = None,
                    **settings) -> Solver:
     """The default contact solver of a case, bond damping (None: the case's default) and bond
-    springs: APGD with the iteration count of ``DEFAULT_ITERATIONS``; ``settings`` (Solver
-    fields) override it; None: each field's default."""
+    springs: APGD with the settings of ``DEFAULT_SOLVERS``; ``settings`` (Solver
+    fields) override it; None: each field's default. The table's relaxation is APGD's step: a
+    ``method`` other than APGD takes its own default."""
     _check_case(case)
     damping = default_bond_damping(case) if bond_damping is None else bond_damping
     if damping not in _BOND_DAMPING:
@@ -452,7 +457,10 @@ def default_solver(case: str, bond_damping: str | None = None, bond_springs: str
     if bond_springs not in _BOND_SPRINGS:
         raise ValueError(f"bond_springs must be one of {_BOND_SPRINGS}, got {bond_springs!r}")
     scheme = "implicit springs" if bond_springs == "implicit" else damping
-    return Solver(**{"max_iter": DEFAULT_ITERATIONS[(case, scheme)], **settings})
+    table = DEFAULT_SOLVERS[(case, scheme)]
+    if settings.get("method", "apgd") != "apgd":
+        table = {k: v for k, v in table.items() if k != "relaxation"}
+    return Solver(**{**table, **settings})
 
 
 def case_terms(case: str) -> dict:

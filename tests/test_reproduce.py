@@ -264,7 +264,7 @@ def test_resume_runs_the_rest_with_the_solvers_of_the_partial_study(tmp_path, ca
           solvers=solvers).save(out / PARTIAL_STUDY)
     assert Study.load(out / PARTIAL_STUDY).solvers == solvers
     before = solvers["B"]["max_iter"]
-    monkeypatch.setitem(scene_module.DEFAULT_ITERATIONS, ("B", "implicit"), 3 * before)
+    monkeypatch.setitem(scene_module.DEFAULT_SOLVERS, ("B", "implicit"), {"max_iter": 3 * before})
     seen = {}
 
     def recording_study(*args, **kwargs):

@@ -1,13 +1,14 @@
 """Scene presets: wall placement, refusal of impossible scenes, and the static balance of a
 three-contact test before the first break."""
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
 import jaxcrush as jc
-from jaxcrush._scene import DEFAULT_ITERATIONS
+from jaxcrush._scene import DEFAULT_SOLVERS
 from jaxcrush.study.config import expand, parse_config
 from jaxcrush.model.build import build_model
 
@@ -75,7 +76,12 @@ def test_the_default_numerics_follow_the_case():
     # Case A's tangential springs make the "points" forces create energy: the energy form
     # there; case B keeps the paper's wording (benchmarks/RESULTS.md, "Bond forces in case A").
     assert (jc.default_bond_forces("A"), jc.default_bond_forces("B")) == ("energy", "points")
-    assert jc.default_solver("A", "explicit").max_iter < jc.default_solver("A").max_iter < jc.default_solver("B").max_iter
+    assert jc.default_solver("A", "explicit").max_iter <= jc.default_solver("A").max_iter < jc.default_solver("B").max_iter
+    # Case A's implicit default takes APGD's longer step (inside its 4/3 bound); another method
+    # keeps its own step.
+    assert (jc.default_solver("A").method, jc.default_solver("A").relaxation) == ("apgd", 1.3)
+    assert jc.default_solver("A", method="jacobi").relaxation == jc.Solver(method="jacobi").relaxation == 1.9
+    assert jc.default_solver("A", relaxation=1.0).relaxation == 1.0
     for case in ("A", "B"):
         damping, expected = jc.default_bond_damping(case), jc.default_solver(case)
         for scene in (jc.Scene.diametral(case), jc.Scene.three_contacts(0.5, case), jc.Scene.four_contacts(case=case),
@@ -83,11 +89,13 @@ def test_the_default_numerics_follow_the_case():
             assert (scene.bond_damping, scene.solver) == (damping, expected)
             assert scene.bond_forces == jc.default_bond_forces(case)
         spec, = expand(parse_config({"scene": {"case": case, "solver_tol": 1e-4}}))
-        assert spec.scene.solver == jc.Solver(max_iter=expected.max_iter, tol=1e-4)
+        assert spec.scene.solver == dataclasses.replace(expected, tol=1e-4)
         spec, = expand(parse_config({"scene": {"case": case, "bond_damping": "explicit", "solver_tol": 1e-4}}))
-        assert spec.scene.solver == jc.Solver(max_iter=jc.default_solver(case, "explicit").max_iter, tol=1e-4)
+        assert spec.scene.solver == dataclasses.replace(jc.default_solver(case, "explicit"), tol=1e-4)
         spec, = expand(parse_config({"scene": {"case": case, "solver_coefficients": "float32"}}))
-        assert spec.scene.solver == jc.Solver(max_iter=expected.max_iter, coefficients="float32")
+        assert spec.scene.solver == dataclasses.replace(expected, coefficients="float32")
+        spec, = expand(parse_config({"scene": {"case": case, "solver_method": "jacobi"}}))
+        assert spec.scene.solver == jc.Solver(max_iter=expected.max_iter, method="jacobi")
     paper = jc.Scene.diametral("A", bond_damping="explicit")
     assert paper.solver == jc.default_solver("A", "explicit")
     # The energy form takes implicit dashpots too (the rows of its stretch rates).
@@ -108,7 +116,7 @@ def test_the_default_numerics_follow_the_case():
     for case in ("A", "B"):
         stiff = jc.Scene.diametral(case, bond_springs="implicit")
         assert stiff.solver == jc.default_solver(case, bond_springs="implicit") == jc.Solver(
-            max_iter=DEFAULT_ITERATIONS[(case, "implicit springs")])
+            **DEFAULT_SOLVERS[(case, "implicit springs")])
         assert jc.Scene.diametral(case).replace(bond_springs="implicit") == stiff
         assert stiff.replace(bond_springs="explicit") == jc.Scene.diametral(case)
         spec, = expand(parse_config({"scene": {"case": case, "bond_springs": "implicit", "solver_tol": 1e-4}}))
