@@ -66,10 +66,12 @@ def test_momentum_and_energy_bookkeeping(small):
 @pytest.mark.slow
 def test_implicit_dashpots_follow_the_explicit_curve_at_a_larger_step(small):
     # The dashpots only damp the transients: in the quasi-static phase the implicit variant,
-    # at its ~6x larger step, must give the explicit scheme's force-displacement curve.
+    # at its ~6x larger step, must give the explicit scheme's force-displacement curve. Its
+    # solver is pinned at APGD 200: the default's 100 iterations per step (at relaxation 1.3)
+    # leave about 1 % of solver error on this curve at N = 200, which is not the dashpots'.
     runs = {}
-    for damping in ("explicit", "implicit"):
-        runs[damping] = jc.simulate(small, jc.Scene.diametral("A", bond_damping=damping),
+    for damping, solver in (("explicit", {}), ("implicit", {"solver": jc.Solver(max_iter=200)})):
+        runs[damping] = jc.simulate(small, jc.Scene.diametral("A", bond_damping=damping, **solver),
                                     max_displacement=4e-4, progress=False)
     exp, imp = runs["explicit"], runs["implicit"]
     assert imp.dt > 4 * exp.dt

@@ -190,6 +190,20 @@ def test_scaling_identities():
     assert abs(e["k_n"] + e["k_t"]) < 0.05, e
 
 
+def test_forward_derivatives_of_a_scene_with_the_fused_kernel():
+    # Fast: a scene whose solve the fused kernel runs (kernel "native"; "auto", the default,
+    # wherever a compiler is found) gives the XLA program's Fmax and derivatives: the
+    # differentiated program solves by the XLA iterations (forward mode's vmap over tangents
+    # around the members' vmap once failed to trace with the kernel's batching).
+    tiny = jc.tessellate_cylinder(24, seed=1)
+    out = {}
+    for name in ("native", "xla"):
+        scene = jc.Scene.diametral("A", **dict(SMOOTH, solver=jc.Solver(method="jacobi", max_iter=10, kernel=name)))
+        out[name] = jc.fmax_and_grad(tiny, scene, PARAMS, wrt=("sigma_n", "k_n"), n_records=2)
+    assert out["native"].fmax == out["xla"].fmax > 0
+    assert out["native"].grad == out["xla"].grad and any(g != 0 for g in out["xla"].grad.values())
+
+
 def test_bad_requests_are_refused(grain):
     scene = jc.Scene.diametral("A", **SMOOTH)
     with pytest.raises(ValueError, match="wrt: 'sigma' is not a Params field"):

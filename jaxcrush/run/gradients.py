@@ -159,6 +159,10 @@ class FmaxObjective:
         if not (isinstance(n_records, int) and n_records >= 1):
             raise ValueError(f"n_records must be an integer >= 1, got {n_records!r}")
         dtype = jnp.dtype(scene.dtype)
+        # The differentiated program solves by the XLA iterations (Solver.kernel "xla"): derivatives
+        # pass through them whatever the kernel (dynamics.solver), and the fused kernel's batching
+        # cannot follow a vmap over tangents around the vmap over members (it fails to trace).
+        scene = scene.replace(solver=dataclasses.replace(scene.solver, kernel="xla"))
         self.scene, self.dt, self.n_records, self.temperature = scene, float(dt), n_records, temperature
         self.record_every = steps_per_record(record_interval, max(float(np.max(p.velocity)) for p in params), dt)
         self.n_bonds = [m.tessellation.n_faces for m in members]
