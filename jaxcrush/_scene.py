@@ -92,10 +92,10 @@ class Solver:
             1 (1 / L); on the frictionless problem its momentum stays stable up to 4/3 (on a
             mode of eigenvalue lambda the iteration's roots stay inside the unit circle for
             every momentum weight while relaxation x lambda / lambda_max < 4/3), and a longer
-            step converges the slow global modes faster: in case A 50 iterations at 1.3 come
-            closer to the default's 200 than 50 at 1 (benchmarks/RESULTS.md, "Case A: fewer
-            iterations with a longer step"); above 4/3 APGD warns (case-A runs diverge at
-            1.7). Default: 1.9 for Jacobi, 1.0 for APGD and Chebyshev. With friction a point's
+            step converges the slow global modes faster: case A's default solver takes 100
+            iterations at 1.3 where it took 200 at 1 (the paired runs that chose it:
+            benchmarks/RESULTS.md, "Case A: fewer iterations with a longer step"); above 4/3 APGD warns (case-A runs
+            diverge at 1.7). Default: 1.9 for Jacobi, 1.0 for APGD and Chebyshev. With friction a point's
             three rows share the step of its normal row (a scalar per point keeps the fixed points of De Saxce's
             form), while lambda_max is that of each row's own diagonal: the tangential rows
             then step further than 1 / L where their diagonal exceeds the normal one, which
