@@ -122,22 +122,23 @@ def tables(rows) -> str:
     return "\n".join(lines)
 
 
-def main():
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+def snapshot_arguments(ap):
+    """The probes' common options: the snapshots, the reference, the log."""
     ap.add_argument("--cells", type=int, default=500)
     ap.add_argument("--scene", choices=sorted(SCENES), default="alpha60")
     ap.add_argument("--case", choices=("A", "B"), default="A")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0])
     ap.add_argument("--at", type=float, nargs="+", default=[8e-4], help="snapshots: top displacement in d")
-    ap.add_argument("--iterations", type=int, nargs="+", default=[25, 50, 100, 200])
-    ap.add_argument("--memory", type=int, nargs="+", default=[5])
     ap.add_argument("--reference-iterations", type=int, default=30000)
     ap.add_argument("--json", default=None)
     ap.add_argument("--tables-from", nargs="+", default=None, metavar="LOG", help="print the tables of these logs")
-    args = ap.parse_args()
-    if args.tables_from:
-        print(tables([r for path in args.tables_from for r in read_rows(path)]))
-        return
+
+
+def posed_snapshots(args):
+    """Per (seed, snapshot) of ``args`` (``snapshot_arguments``): a dict with the tessellation,
+    the scene (the case's default, implicit dashpots), the loading wall's index, ``model,
+    params, state`` before the posed step, the run's result ``res``, the reference solve
+    ``ref``, and ``head``, the log row's common fields."""
     machine = describe_machine().lstrip("# ")
     print(machine, flush=True)
     for seed in args.seeds:
@@ -150,23 +151,38 @@ def main():
                                           jc.Solver(max_iter=args.reference_iterations, relaxation=1.0)), repeat=1)
             print(f"seed {seed} at {at:g} d (step {res.steps}): reference APGD {args.reference_iterations} "
                   f"{ref_ms:.0f} ms", flush=True)
-            for k in args.iterations:
-                settings = {f"apgd {k} relaxation={scene.solver.relaxation}":
-                            solver_of(scene, model, params, state, dataclasses.replace(scene.solver, max_iter=k,
-                                                                                       kernel="xla"))}
-                settings.update({f"anderson {k} memory={m}": anderson(scene, model, params, state, k, m)
-                                 for m in args.memory})
-                for name, fn in settings.items():
-                    out, ms = timed(fn, repeat=1)
-                    row = dict(cells=args.cells, scene=args.scene, case=args.case, seed=seed, at=at,
-                               step=int(res.steps), machine=machine, iterations=k, setting=name, ms=ms,
-                               reference=f"apgd {args.reference_iterations}",
-                               **errors(out, ref, model.wall_index, loading))
-                    if args.json:
-                        append_row(args.json, row)
-                    print(f"  {name:>28}: wall {100 * row['wall']:+.3f} %  walls {100 * row['walls']:.3f} %  "
-                          f"velocity {100 * row['velocity']:.2f} %  faces {100 * row['faces']:.1f} %  {ms:.0f} ms",
-                          flush=True)
+            head = dict(cells=args.cells, scene=args.scene, case=args.case, seed=seed, at=at, step=int(res.steps),
+                        machine=machine, reference=f"apgd {args.reference_iterations}")
+            yield dict(tess=tess, scene=scene, loading=loading, model=model, params=params, state=state, res=res,
+                       ref=ref, head=head)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    snapshot_arguments(ap)
+    ap.add_argument("--iterations", type=int, nargs="+", default=[25, 50, 100, 200])
+    ap.add_argument("--memory", type=int, nargs="+", default=[5])
+    args = ap.parse_args()
+    if args.tables_from:
+        print(tables([r for path in args.tables_from for r in read_rows(path)]))
+        return
+    for snap in posed_snapshots(args):
+        scene, model, params, state = snap["scene"], snap["model"], snap["params"], snap["state"]
+        for k in args.iterations:
+            settings = {f"apgd {k} relaxation={scene.solver.relaxation}":
+                        solver_of(scene, model, params, state, dataclasses.replace(scene.solver, max_iter=k,
+                                                                                   kernel="xla"))}
+            settings.update({f"anderson {k} memory={m}": anderson(scene, model, params, state, k, m)
+                             for m in args.memory})
+            for name, fn in settings.items():
+                out, ms = timed(fn, repeat=1)
+                row = dict(snap["head"], iterations=k, setting=name, ms=ms,
+                           **errors(out, snap["ref"], model.wall_index, snap["loading"]))
+                if args.json:
+                    append_row(args.json, row)
+                print(f"  {name:>28}: wall {100 * row['wall']:+.3f} %  walls {100 * row['walls']:.3f} %  "
+                      f"velocity {100 * row['velocity']:.2f} %  faces {100 * row['faces']:.1f} %  {ms:.0f} ms",
+                      flush=True)
 
 
 if __name__ == "__main__":
