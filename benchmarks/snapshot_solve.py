@@ -51,14 +51,17 @@ from error_vs_runtime import SCENES, make_scene
 
 
 def parse_setting(text: str) -> jc.Solver:
-    """``"METHOD K [cold] [global] [relaxation=R]"``, e.g. ``"apgd 500"``, ``"jacobi 1000 cold"``,
-    ``"apgd 3000 global"`` (``Solver.restart``), ``"apgd 1000 relaxation=1.9"``."""
+    """``"METHOD K [cold] [global] [closing] [relaxation=R]"``, e.g. ``"apgd 500"``, ``"jacobi 1000 cold"``,
+    ``"apgd 3000 global"`` (``Solver.restart``), ``"apgd 100 closing"`` (``Solver.wall_multiplicity``),
+    ``"apgd 1000 relaxation=1.9"``."""
     words = text.split()
     flags = [w for w in words[2:] if not w.startswith("relaxation=")]
     relax = [w.partition("=")[2] for w in words[2:] if w.startswith("relaxation=")]
-    if len(words) < 2 or not set(flags) <= {"cold", "global"} or len(set(flags)) < len(flags) or len(relax) > 1:
-        raise SystemExit(f"setting {text!r}: expected 'METHOD ITERATIONS [cold] [global] [relaxation=R]'")
+    if len(words) < 2 or not set(flags) <= {"cold", "global", "closing"} or len(set(flags)) < len(flags) or len(relax) > 1:
+        raise SystemExit(f"setting {text!r}: expected 'METHOD ITERATIONS [cold] [global] [closing] [relaxation=R]'")
     extra = {"restart": "global"} if "global" in flags else {}
+    if "closing" in flags:
+        extra["wall_multiplicity"] = "closing"
     if relax:
         extra["relaxation"] = float(relax[0])
     return jc.Solver(method=words[0], max_iter=int(words[1]), warm_start="cold" not in flags, **extra)

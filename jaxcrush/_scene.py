@@ -24,6 +24,7 @@ _DERIVATIVES = ("unrolled", "implicit")
 _RESTARTS = ("point", "global")
 _KERNELS = ("auto", "native", "xla")
 _COEFFICIENTS = ("float64", "float32")
+_WALL_MULTIPLICITIES = ("all", "closing")
 _DTYPES = ("float32", "float64")
 _GAP_UNITS = ("d", "zeta0")
 _POINTS = (1, 3, 4, 0)
@@ -144,6 +145,16 @@ class Solver:
             it costs where the rows stream from memory (N >= 2000 on one CPU core; the
             speed-up and how far the results move: benchmarks/RESULTS.md). A deviation for
             speed, off by default.
+        wall_multiplicity: how the points of one cell on one wall share the step: the step of
+            each is divided by ``"all"`` (default) the number of the cell's points on that wall
+            (every surface vertex within the wall's window, 10-50 on a cylinder's side), or by
+            ``"closing"`` the number of those that can close within the step (gap at most
+            ``dynamics.solver.CLOSING_MARGIN`` theta dt times the larger of the loading speed
+            and the point's approach speed under the free motion; 1-4 in a crushing grain),
+            whose step then uses the largest of its three rows' diagonals where the wall has
+            friction (the normal's alone would step the tangential rows past stability). The
+            problem and its solution are the same; "closing" only converges the few loaded
+            points of a cell faster (benchmarks/RESULTS.md, "The wall points' multiplicity").
     """
 
     max_iter: int = 100
@@ -157,6 +168,7 @@ class Solver:
     restart: str = "point"
     kernel: str = "auto"
     coefficients: str = "float64"
+    wall_multiplicity: str = "all"
 
     def __post_init__(self):
         if self.method not in _METHODS:
@@ -169,6 +181,9 @@ class Solver:
             raise ValueError(f"solver kernel must be one of {_KERNELS}, got {self.kernel!r}")
         if self.coefficients not in _COEFFICIENTS:
             raise ValueError(f"solver coefficients must be one of {_COEFFICIENTS}, got {self.coefficients!r}")
+        if self.wall_multiplicity not in _WALL_MULTIPLICITIES:
+            raise ValueError(f"solver wall_multiplicity must be one of {_WALL_MULTIPLICITIES}, "
+                             f"got {self.wall_multiplicity!r}")
         if self.relaxation is None:
             object.__setattr__(self, "relaxation", 1.9 if self.method == "jacobi" else 1.0)
         check_integer("solver max_iter", self.max_iter, 1)

@@ -17,7 +17,7 @@ VALUES = st.one_of(
     st.none(), st.booleans(), st.text(max_size=3), st.integers(-10**6, 10**6),
     st.floats(allow_nan=True, allow_infinity=True), st.floats(min_value=-2.0, max_value=3.0),
     st.lists(st.floats(0, 1), max_size=2), st.just(np.float32(0.5)), st.just(np.int64(3)), st.just(np.array([1.0])),
-    st.sampled_from(["float32", "float64", "float16", "auto", "native", "xla", "cuda"]),
+    st.sampled_from(["float32", "float64", "float16", "auto", "native", "xla", "cuda", "all", "closing", "some"]),
 )
 
 
@@ -44,6 +44,7 @@ SOLVER = {
     "delay": lambda x: _integer(x, 0),
     "kernel": lambda x: isinstance(x, str) and x in ("auto", "native", "xla"),
     "coefficients": lambda x: isinstance(x, str) and x in ("float64", "float32"),
+    "wall_multiplicity": lambda x: isinstance(x, str) and x in ("all", "closing"),
 }
 
 

@@ -17,7 +17,7 @@ import pytest
 import jaxcrush as jc
 from jaxcrush.dynamics import vec
 from jaxcrush.dynamics.scan import run_records
-from jaxcrush.dynamics.solver import solve_contacts
+from jaxcrush.dynamics.solver import CLOSING_MARGIN, solve_contacts
 from jaxcrush.dynamics.state import initial_state
 from jaxcrush.dynamics.step import pose
 from jaxcrush.model.prepare import prepare
@@ -246,3 +246,67 @@ def test_float32_coefficients_solve_the_rounded_problem(case, changes, kernel):
         moved = max(moved, np.abs(g - e).max() / scale)
     # The rounding moves the impulses by about float32's resolution, far above round-off.
     assert 1e-10 < moved < 1e-5, moved
+
+
+def _closing_wall_rho(scene, model, params, posed):
+    """``[w]`` the wall points' steps of ``Solver(wall_multiplicity="closing")`` from the dense
+    rows: a point whose gap is within ``CLOSING_MARGIN`` theta dt of the larger of the loading
+    speed and its free approach speed counts among its (cell, wall)'s closing points, and its
+    step is the Jacobi step over (its largest row diagonal x their count); the others keep the
+    documented step over (normal diagonal x all the cell's points on the wall)."""
+    h, off = _rows(model, posed.contacts)[1]
+    minv = _inverse_mass(model, posed.inv_inertia)
+    v_free = np.concatenate([np.asarray(posed.v_free), np.asarray(posed.w_free)], axis=1).ravel()
+    diag = np.einsum("mpr,rs,mps->mp", h, minv, h)
+    approach = -(h[0] @ v_free + off[0])
+    gap = np.asarray(posed.contacts.wall_gap)
+    reach = CLOSING_MARGIN * scene.theta * float(model.dt) * np.maximum(float(params.velocity), approach)
+    closing = (gap <= reach) & np.asarray(model.wall_mask)
+    cell, wall = np.asarray(model.wall_cell), np.asarray(model.wall_index)
+    step = float(model.jacobi_step)
+    rho = np.empty(len(gap))
+    for j in range(len(gap)):
+        same = (cell == cell[j]) & (wall == wall[j]) & np.asarray(model.wall_mask)
+        if closing[j]:
+            rho[j] = step / (diag[:, j].max() * np.sum(same & closing))
+        else:
+            rho[j] = step / (diag[0, j] * np.sum(same))
+    return rho, closing
+
+
+@pytest.mark.parametrize("case, changes", [("A", {}), ("B", {}), ("A", {"wall_friction": False})])
+@pytest.mark.parametrize("kernel", ["xla", "native"])
+def test_closing_wall_multiplicity_steps_match_the_dense_reference(case, changes, kernel):
+    scene, model, params, posed = _posed(case, **changes)
+    scene = scene.replace(solver=dataclasses.replace(scene.solver, max_iter=ITERATIONS, tol=0.0, kernel=kernel,
+                                                     wall_multiplicity="closing"))
+    rho, closing = _closing_wall_rho(scene, model, params, posed)
+    fewer = closing & (rho > np.asarray(posed.contacts.wall_rho) * (1 + 1e-9))
+    assert np.any(fewer), "no wall point steps further than with all points: the test sees nothing"
+    solve = jax.jit(lambda *a: solve_contacts(*a[:3], scene, *a[3:], model.dt)[0])
+    got = solve(model, posed.contacts, params, posed.v_free, posed.w_free, posed.inv_inertia, posed.start)
+    assert float(np.abs(np.asarray(got[1])[:, fewer]).max()) > 0, "no such point carries load"
+    want = reference_solve(scene, model, params, dataclasses.replace(
+        posed, contacts=dataclasses.replace(posed.contacts, wall_rho=rho)), "apgd", ITERATIONS)
+    for j, (g, w) in enumerate(zip(got, want)):
+        g = np.asarray(g).reshape(w.shape)
+        np.testing.assert_allclose(g, w, rtol=0, atol=1e-11 * np.abs(w).max(), err_msg=f"impulse group {j}")
+
+
+def test_closing_wall_multiplicity_converges_to_the_same_solution_faster():
+    # Frictionless cells and walls: a quadratic program, whose end-of-step velocities are unique.
+    scene, model, params, posed = _posed("A", wall_friction=False)
+    free = np.concatenate([np.asarray(posed.v_free), np.asarray(posed.w_free)], axis=1)
+    out = {}
+    for choice, iterations in (("all", 8000), ("closing", 8000), ("all", 1000), ("closing", 1000)):
+        s = scene.replace(solver=dataclasses.replace(scene.solver, max_iter=iterations, tol=0.0,
+                                                     wall_multiplicity=choice))
+        _, v, w, _, _ = jax.jit(lambda *a: solve_contacts(*a[:3], s, *a[3:], model.dt))(
+            model, posed.contacts, params, posed.v_free, posed.w_free, posed.inv_inertia, posed.start)
+        out[choice, iterations] = np.concatenate([np.asarray(v), np.asarray(w)], axis=1)
+    solution = out["all", 8000]
+    change = np.linalg.norm(solution - free)
+    assert change > 0
+    error = {key: np.linalg.norm(v - solution) / change for key, v in out.items()}
+    assert error["closing", 8000] < 1e-9, error
+    assert error["closing", 1000] < 0.1 * error["all", 1000], error

@@ -24,8 +24,11 @@ recovers the rigid contact);
   Inelastic for every theta, but overlaps left by an unconverged solve are never corrected.
 
 Jacobi (``Solver.method = "jacobi"``): every point at once, ``P <- proj_K(P - rho u~)`` with ``rho = omega / W_nn`` (W_nn
-the point's effective inverse mass along its normal, omega = relaxation / lambda_max(D^-1 W)),
-then the velocities from the new impulses. The loop has a fixed length (``max_iter``); with
+the point's effective inverse mass along its normal times its multiplicity, the points that
+share its cells' contact: the face's points, the cell's points on the wall or, with
+``Solver(wall_multiplicity="closing")``, those of them that can close within the step
+(``_closing_wall_steps``); omega = relaxation / lambda_max(D^-1 W)), then the velocities from
+the new impulses. The loop has a fixed length (``max_iter``); with
 ``tol > 0`` it freezes once the relative impulse change falls below ``tol`` (it still vmaps
 and differentiates), with ``tol = 0`` it computes no stopping test at all. The iteration
 count and the last relative impulse change are returned. APGD and Chebyshev accelerate it
@@ -61,6 +64,11 @@ __all__ = ["contact_problem", "solve_contacts", "SOLUTION_NAME"]
 
 # The ``checkpoint_name`` of a solve's impulses with the implicit derivative.
 SOLUTION_NAME = "contact_solution"
+
+# ``Solver(wall_multiplicity="closing")``: a wall point counts among its cell's closing points
+# when its gap is at most this many times the distance it can close in one step. A point left
+# out that closes after all only steps shorter (the "all" step), so the margin is generous.
+CLOSING_MARGIN = 5.0
 
 
 def _norm2(a, b):
@@ -322,6 +330,29 @@ def _rounded(data):
     return dict(data, contacts=contacts, **{k: r(data[k]) for k in ("face_bias", "wall_bias", "mu_cells", "mu_walls")})
 
 
+def _closing_wall_steps(model, contacts, params, scene, v6_free, inv_inertia, theta_dt):
+    """``contacts`` with the wall rows' steps of ``Solver(wall_multiplicity="closing")``: each
+    point's step divided by the number of its cell's points on its wall that can close within
+    the step instead of all of them, and, with wall friction, by the ratio of its largest row
+    diagonal to the normal one (its three rows share one step)."""
+    cell = model.wall_cell
+    vc = v6_free[cell].T  # [6, w]
+    rows = (contacts.wall_frame[0], contacts.wall_ang[0])
+    approach = contacts.wall_speed - sum(rows[0][i] * vc[i] + rows[1][i] * vc[3 + i] for i in range(3))
+    reach = CLOSING_MARGIN * theta_dt * jnp.maximum(params.velocity, approach)
+    closing = (contacts.wall_gap <= reach) & contacts.wall_mask
+    n_walls = model.wall_normal.shape[0]
+    group = cell * n_walls + model.wall_index
+    count = jax.ops.segment_sum(closing.astype(v6_free.dtype), group, num_segments=model.mass.shape[0] * n_walls)
+    scale = jnp.where(closing, model.wall_multiplicity / jnp.maximum(count[group], 1.0), 1.0)
+    if scene.wall_friction:
+        inv_i = tuple(vec.at(row, cell) for row in vec.rows(inv_inertia))
+        inv_m = 1.0 / model.mass[cell]
+        diag = [inv_m + vec.dot(a, vec.matvec(inv_i, a)) for a in contacts.wall_ang]
+        scale = jnp.where(closing, scale * diag[0] / jnp.maximum(jnp.maximum(diag[1], diag[2]), diag[0]), scale)
+    return dataclasses.replace(contacts, wall_rho=contacts.wall_rho * scale)
+
+
 def contact_problem(model, contacts, params, scene, v_free, w_free, inv_inertia, start, dt):
     """``(data, start)``: the solver's problem of a posed step (the rows with their contact law's
     bias and active points, rounded to float32 with ``Solver(coefficients="float32")``) and the
@@ -329,6 +360,8 @@ def contact_problem(model, contacts, params, scene, v_free, w_free, inv_inertia,
     ``_project_step(scene, data, impulses)`` is then the projected Jacobi map of the step."""
     theta_dt = scene.theta * dt
     v6_free = jnp.concatenate([v_free, w_free], axis=1)
+    if scene.solver.wall_multiplicity == "closing":
+        contacts = _closing_wall_steps(model, contacts, params, scene, v6_free, inv_inertia, theta_dt)
     data = {"model": model, "contacts": contacts, "v6_free": v6_free, "inv_inertia": inv_inertia,
             "inv_mass": (1.0 / model.mass)[:, None],
             "mu_cells": params.mu_cells, "mu_walls": params.mu_walls}
