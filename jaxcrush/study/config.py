@@ -20,7 +20,7 @@ all lists, in the order of the keys below (``seed`` varies fastest). ::
     # any other Scene field: bond_damping, bond_springs, bond_forces, points_per_face, contact_stiffness,
     # theta, contact_law, contact_correction, wall_window; solver_max_iter, solver_method,
     # solver_tol, solver_relaxation, solver_spectral_radius, solver_delay, solver_restart,
-    # solver_kernel, solver_coefficients
+    # solver_kernel, solver_coefficients, solver_wall_multiplicity
 
     [params]            # any Params field (defaults: the case's values)
     sigma_n = [5e-3, 1e-2]
@@ -48,7 +48,7 @@ _NUMBER = (int, float)
 _SCENE_FIELDS = ("bond_damping", "bond_springs", "bond_breakage", "bond_forces", "points_per_face", "contact_stiffness", "theta",
                  "contact_law", "contact_correction", "wall_window")
 _SOLVER_FIELDS = ("max_iter", "method", "tol", "relaxation", "spectral_radius", "delay", "restart", "kernel",
-                  "coefficients")
+                  "coefficients", "wall_multiplicity")
 
 # section -> key -> (allowed types, default, grid axis allowed)
 SCHEMA = {
