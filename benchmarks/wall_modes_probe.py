@@ -8,6 +8,10 @@ On the quadratic program of a posed case-A step with frictionless walls (frictio
 walls: the dual problem is ``min 0.5 P.(W + C) P + q.P`` over ``P_n >= 0``, its velocities unique),
 solved to ``--reference-iterations`` of APGD (relaxation 1) from the run's warm start:
 
+* ``walls``: the cells' wall contacts: (cell, wall) pairs and their points, and for the pairs that
+  carry load their compressed points, the points ``Solver(wall_multiplicity="closing")`` counts
+  (``dynamics.solver.closing_wall_points``) and how far the nearest other point is, in wall
+  steps of travel (``--only-walls``: this alone, minutes);
 * ``unique``: the range of the loading wall's normal impulse over the solution set near the
   reference, by two linear programs (scipy's HiGHS): self-stresses ``s`` (``H s = 0``, H the rows'
   wrenches on the cells) on the rows in compression, ``P + s >= 0``, min and max of the loading
@@ -94,6 +98,36 @@ def uniqueness(model, data, ref, loading):
             raise RuntimeError(f"linprog: {res.message}")
         out.append(sense * res.fun)
     return out
+
+
+def wall_points(model, data, ref):
+    """The cells' wall contacts: (cell, wall) pairs with points, points per pair, and over the
+    pairs with a compressed point: compressed points per pair, closing points per pair (those
+    ``Solver(wall_multiplicity="closing")`` counts), and the smallest gap of the pair's other
+    points in units of the loading wall's travel in one step (theta dt times its speed)."""
+    c = data["contacts"]
+    cell, wall, mask = (np.asarray(x) for x in (model.wall_cell, model.wall_index, model.wall_mask))
+    pair = np.unique(cell * 1000 + wall, return_inverse=True)[1].ravel()
+    pw = np.asarray(ref[0][1][0])
+    compressed = (pw > TINY * pw.max()) & mask
+    step = float(data["theta_dt"]) * float(np.max(np.abs(np.asarray(c.wall_speed))))
+    closing = np.asarray(solver_module.closing_wall_points(model, c, data["params"], data["v6_free"], data["theta_dt"]))
+    gap = np.asarray(c.wall_gap)
+    per_pair = np.bincount(pair, weights=mask)
+    loaded = np.flatnonzero(np.bincount(pair, weights=compressed) > 0)
+    rows = []
+    for g in loaded:
+        own = (pair == g) & mask
+        others = own & ~compressed
+        rows.append((int(own.sum()), int((own & compressed).sum()), int((own & closing).sum()),
+                     float(gap[others].min() / step) if others.any() else np.inf))
+    rows = np.array(rows)
+    return dict(pairs=int(np.sum(per_pair > 0)), points_mean=float(per_pair[per_pair > 0].mean()),
+                points_max=int(per_pair.max()), loaded_pairs=len(loaded),
+                loaded_points_min=int(rows[:, 0].min()), loaded_points_max=int(rows[:, 0].max()),
+                compressed_max=int(rows[:, 1].max()), closing_min=int(rows[:, 2].min()),
+                closing_max=int(rows[:, 2].max()), next_gap_min=float(rows[:, 3].min()),
+                next_gap_median=float(np.median(rows[:, 3])))
 
 
 def cg_study(model, data, start, ref, loading, multiplicity, ritz_vectors=0):
@@ -194,9 +228,18 @@ def tables(rows) -> str:
                          f"{r['low']:+.1e} .. {r['high']:+.1e}; compressed points: warm start {r['start_points']}, "
                          f"reference {r['ref_points']}, shared {r['shared']}, the warm start's extra carry "
                          f"{100 * r['extra_share']:.1f} % of its face impulse")
-    lines += ["", "| multiplicity | CG iterations | loading wall, mean abs | velocity, mean | Ritz min, median | "
-              "Ritz max |", "|---|---|---|---|---|---|"]
+    for r in rows:
+        if r["kind"] == "walls":
+            lines.append(f"seed {r['seed']} at {r['at']:g} d: {r['pairs']} (cell, wall) pairs with points, "
+                         f"{r['points_mean']:.1f} points per pair on average (largest {r['points_max']}); "
+                         f"{r['loaded_pairs']} pairs carry load, with {r['loaded_points_min']}-{r['loaded_points_max']} "
+                         f"points each, of which 1-{r['compressed_max']} compressed and {r['closing_min']}-"
+                         f"{r['closing_max']} closing; the nearest other point {r['next_gap_min']:.1f} "
+                         f"(median {r['next_gap_median']:.1f}) wall steps of travel away")
     cg = [r for r in rows if r["kind"] == "cg"]
+    if cg:
+        lines += ["", "| multiplicity | CG iterations | loading wall, mean abs | velocity, mean | Ritz min, median | "
+                  "Ritz max |", "|---|---|---|---|---|---|"]
     for m in ("all", "closing"):
         for k in COUNTS:
             got = [r for r in cg if r["multiplicity"] == m and r["iterations"] == k]
@@ -220,6 +263,7 @@ def main():
     ap.add_argument("--at", type=float, nargs="+", default=[8e-4])
     ap.add_argument("--reference-iterations", type=int, default=30000)
     ap.add_argument("--ritz-vectors", type=int, default=4)
+    ap.add_argument("--only-walls", action="store_true", help="only the wall points' summary (minutes)")
     ap.add_argument("--json", default=None)
     ap.add_argument("--tables-from", nargs="+", default=None)
     args = ap.parse_args()
@@ -244,10 +288,17 @@ def main():
             data = dict(data, params=prm, scene=scene, theta_dt=scene.theta * model.dt)
             head = dict(cells=args.cells, scene=args.scene, case=args.case, seed=seed, at=at, machine=machine,
                         reference=f"apgd {args.reference_iterations}")
+            rows = [dict(kind="walls", **wall_points(model, data, ref))]
+            if args.only_walls:
+                for row in rows:
+                    if args.json:
+                        append_row(args.json, dict(head, **row))
+                print(tables([dict(head, **r) for r in rows]), flush=True)
+                continue
             low, high = uniqueness(model, data, ref, loading)
             pf, ps = np.asarray(ref[0][0][0]), np.asarray(start[0][0])
             on_ref, on_start = pf > TINY * pf.max(), ps > TINY * pf.max()
-            rows = [dict(kind="unique", low=low, high=high, ref_points=int(on_ref.sum()),
+            rows += [dict(kind="unique", low=low, high=high, ref_points=int(on_ref.sum()),
                          start_points=int(on_start.sum()), shared=int((on_ref & on_start).sum()),
                          extra_share=float(ps[on_start & ~on_ref].sum() / ps.sum()))]
             for m in ("all", "closing"):

@@ -147,10 +147,10 @@ class Solver:
             speed, off by default.
         wall_multiplicity: how the points of one cell on one wall share the step: the step of
             each is divided by ``"all"`` (default) the number of the cell's points on that wall
-            (every surface vertex within the wall's window, 10-50 on a cylinder's side), or by
-            ``"closing"`` the number of those that can close within the step (gap at most
-            ``dynamics.solver.CLOSING_MARGIN`` theta dt times the larger of the loading speed
-            and the point's approach speed under the free motion; 1-4 in a crushing grain),
+            (every surface vertex within the wall's window), or by ``"closing"`` the number of
+            those that can close within the step (``dynamics.solver.closing_wall_points``: gap
+            at most ``CLOSING_MARGIN`` theta dt times the larger of the loading speed and the
+            point's approach speed under the free motion),
             whose step then uses the largest of its three rows' diagonals where the wall has
             friction (the normal's alone would step the tangential rows past stability). The
             problem and its solution are the same; "closing" only converges the few loaded

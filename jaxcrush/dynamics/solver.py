@@ -330,17 +330,24 @@ def _rounded(data):
     return dict(data, contacts=contacts, **{k: r(data[k]) for k in ("face_bias", "wall_bias", "mu_cells", "mu_walls")})
 
 
-def _closing_wall_steps(model, contacts, params, scene, v6_free, inv_inertia, theta_dt):
-    """``contacts`` with the wall rows' steps of ``Solver(wall_multiplicity="closing")``: each
-    point's step divided by the number of its cell's points on its wall that can close within
-    the step instead of all of them, and, with wall friction, by the ratio of its largest row
-    diagonal to the normal one (its three rows share one step)."""
-    cell = model.wall_cell
-    vc = v6_free[cell].T  # [6, w]
+def closing_wall_points(model, contacts, params, v6_free, theta_dt):
+    """``[w]`` the wall points that can close within the step: gap at most ``CLOSING_MARGIN``
+    theta dt times the larger of the loading speed and the point's approach speed under the
+    free velocities ``v6_free [n, 6]``."""
+    vc = v6_free[model.wall_cell].T  # [6, w]
     rows = (contacts.wall_frame[0], contacts.wall_ang[0])
     approach = contacts.wall_speed - sum(rows[0][i] * vc[i] + rows[1][i] * vc[3 + i] for i in range(3))
     reach = CLOSING_MARGIN * theta_dt * jnp.maximum(params.velocity, approach)
-    closing = (contacts.wall_gap <= reach) & contacts.wall_mask
+    return (contacts.wall_gap <= reach) & contacts.wall_mask
+
+
+def _closing_wall_steps(model, contacts, params, scene, v6_free, inv_inertia, theta_dt):
+    """``contacts`` with the wall rows' steps of ``Solver(wall_multiplicity="closing")``: each
+    point's step divided by the number of its cell's points on its wall that can close within
+    the step (``closing_wall_points``) instead of all of them, and, with wall friction, by the
+    ratio of its largest row diagonal to the normal one (its three rows share one step)."""
+    cell = model.wall_cell
+    closing = closing_wall_points(model, contacts, params, v6_free, theta_dt)
     n_walls = model.wall_normal.shape[0]
     group = cell * n_walls + model.wall_index
     count = jax.ops.segment_sum(closing.astype(v6_free.dtype), group, num_segments=model.mass.shape[0] * n_walls)
