@@ -132,9 +132,9 @@ VARIANTS = {
        for k in (25, 35, 50, 100, 200, 300) for r in (1.3, 1.5, 1.7, 1.9) for tag, c in (("", "float64"), (" f32", "float32"))},
     # The wall points' step shared by their cell's closing points only (Solver.wall_multiplicity;
     # RESULTS.md, "The wall points' multiplicity").
-    **{f"implicit dashpots K={k}{r} closing walls": ({"bond_damping": "implicit", "solver": jc.Solver(
-        max_iter=k, wall_multiplicity="closing", **({"relaxation": 1.3} if r else {}))}, {})
-       for k in (50, 100, 200, 300, 500) for r in ("", " relaxation 1.3")},
+    **{f"implicit dashpots K={k}{r} closing walls{tag}": ({"bond_damping": "implicit", "solver": jc.Solver(
+        max_iter=k, wall_multiplicity="closing", coefficients=c, **({"relaxation": 1.3} if r else {}))}, {})
+       for k in (50, 100, 200, 300, 500) for r in ("", " relaxation 1.3") for tag, c in (("", "float64"), (" f32", "float32"))},
     "implicit dashpots K=25": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=25)}, {}),
     "implicit dashpots K=50 jacobi": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=50, method="jacobi")}, {}),
     "implicit dashpots K=50 global restart": ({"bond_damping": "implicit",
