@@ -27,7 +27,7 @@ Jacobi (``Solver.method = "jacobi"``): every point at once, ``P <- proj_K(P - rh
 the point's effective inverse mass along its normal times its multiplicity, the points that
 share its cells' contact: the face's points, the cell's points on the wall or, with
 ``Solver(wall_multiplicity="closing")``, those of them that can close within the step
-(``_closing_wall_steps``); omega = relaxation / lambda_max(D^-1 W)), then the velocities from
+(``closing_wall_points``, ``_closing_wall_steps``); omega = relaxation / lambda_max(D^-1 W)), then the velocities from
 the new impulses. The loop has a fixed length (``max_iter``); with
 ``tol > 0`` it freezes once the relative impulse change falls below ``tol`` (it still vmaps
 and differentiates), with ``tol = 0`` it computes no stopping test at all. The iteration
