@@ -146,7 +146,8 @@ class Solver:
             speed-up and how far the results move: benchmarks/RESULTS.md). A deviation for
             speed, off by default.
         wall_multiplicity: how the points of one cell on one wall share the step: the step of
-            each is divided by ``"all"`` (default) the number of the cell's points on that wall
+            each is divided by ``"all"`` (the field's default; case A's default solver takes
+            "closing": ``DEFAULT_SOLVERS``) the number of the cell's points on that wall
             (every surface vertex within the wall's window), or by ``"closing"`` the number of
             those that can close within the step (``dynamics.solver.closing_wall_points``: gap
             at most ``CLOSING_MARGIN`` theta dt times the larger of the loading speed and the
@@ -435,11 +436,13 @@ _CASE_DAMPING = {"A": "implicit", "B": "implicit"}
 # The default solver's settings per (case, bond scheme), Solver fields over their own defaults
 # (APGD): the one home of these choices, made on paired-seed ensembles (benchmarks/RESULTS.md,
 # "Error against run time", "Case A: fewer iterations with a longer step" for case A's 100
-# iterations at relaxation 1.3, since 2026-12-24: within 0.2 % of APGD 200 on Fmax at N = 500 and
-# 2000 at half its iteration-steps). The key's scheme is the bond damping, or "implicit springs"
+# iterations at relaxation 1.3, within 0.2 % of APGD 200 on Fmax at N = 500 and 2000 at half its
+# iteration-steps; "The wall points' multiplicity" for its closing wall points, which keep
+# delta_crit on the plateau seeds the step missed). The key's scheme is the bond damping, or "implicit springs"
 # (Scene.bond_springs, whose stiff bond rows need more iterations at their longer step: RESULTS.md,
 # "Implicit springs").
-DEFAULT_SOLVERS = {("A", "implicit"): {"max_iter": 100, "relaxation": 1.3}, ("A", "explicit"): {"max_iter": 100},
+DEFAULT_SOLVERS = {("A", "implicit"): {"max_iter": 100, "relaxation": 1.3, "wall_multiplicity": "closing"},
+                   ("A", "explicit"): {"max_iter": 100},
                    ("B", "implicit"): {"max_iter": 500}, ("B", "explicit"): {"max_iter": 1000},
                    ("A", "implicit springs"): {"max_iter": 400}, ("B", "implicit springs"): {"max_iter": 800}}
 
@@ -462,8 +465,8 @@ def default_solver(case: str, bond_damping: str | None = None, bond_springs: str
                    **settings) -> Solver:
     """The default contact solver of a case, bond damping (None: the case's default) and bond
     springs: APGD with the settings of ``DEFAULT_SOLVERS``; ``settings`` (Solver
-    fields) override it; None: each field's default. The table's relaxation is APGD's step: a
-    ``method`` other than APGD takes its own default."""
+    fields) override it; None: each field's default. The table's relaxation and wall multiplicity
+    are APGD's tuning: a ``method`` other than APGD takes its own defaults."""
     _check_case(case)
     damping = default_bond_damping(case) if bond_damping is None else bond_damping
     if damping not in _BOND_DAMPING:
@@ -474,7 +477,7 @@ def default_solver(case: str, bond_damping: str | None = None, bond_springs: str
     scheme = "implicit springs" if bond_springs == "implicit" else damping
     table = DEFAULT_SOLVERS[(case, scheme)]
     if settings.get("method", "apgd") != "apgd":
-        table = {k: v for k, v in table.items() if k != "relaxation"}
+        table = {k: v for k, v in table.items() if k not in ("relaxation", "wall_multiplicity")}
     return Solver(**{**table, **settings})
 
 

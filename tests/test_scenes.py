@@ -77,10 +77,13 @@ def test_the_default_numerics_follow_the_case():
     # there; case B keeps the paper's wording (benchmarks/RESULTS.md, "Bond forces in case A").
     assert (jc.default_bond_forces("A"), jc.default_bond_forces("B")) == ("energy", "points")
     assert jc.default_solver("A", "explicit").max_iter <= jc.default_solver("A").max_iter < jc.default_solver("B").max_iter
-    # Case A's implicit default takes APGD's longer step (inside its 4/3 bound); another method
-    # keeps its own step.
-    assert (jc.default_solver("A").method, jc.default_solver("A").relaxation) == ("apgd", 1.3)
-    assert jc.default_solver("A", method="jacobi").relaxation == jc.Solver(method="jacobi").relaxation == 1.9
+    # Case A's implicit default takes APGD's longer step (inside its 4/3 bound) and its closing
+    # wall points; another method keeps its own step and every wall point.
+    a = jc.default_solver("A")
+    assert (a.method, a.relaxation, a.wall_multiplicity) == ("apgd", 1.3, "closing")
+    assert jc.default_solver("A", "explicit").wall_multiplicity == jc.default_solver("B").wall_multiplicity == "all"
+    jacobi = jc.default_solver("A", method="jacobi")
+    assert (jacobi.relaxation, jacobi.wall_multiplicity) == (jc.Solver(method="jacobi").relaxation, "all") == (1.9, "all")
     assert jc.default_solver("A", relaxation=1.0).relaxation == 1.0
     for case in ("A", "B"):
         damping, expected = jc.default_bond_damping(case), jc.default_solver(case)

@@ -28,6 +28,9 @@ ITERATIONS = 40
 def _posed(case, alpha_deg=60.0, steps=40, **scene_changes):
     tess = jc.tessellate_cylinder(30, seed=3)
     scene = jc.Scene.three_contacts(np.deg2rad(alpha_deg), case, **scene_changes)
+    # The posed wall steps divide by all of a cell's points on the wall, the reference's rule;
+    # the closing points' steps are checked against it (``_closing_wall_rho``).
+    scene = scene.replace(solver=dataclasses.replace(scene.solver, wall_multiplicity="all"))
     params = jc.Params.for_case(case)
     if not scene.wall_friction:
         params = params.replace(mu_walls=0.0)
