@@ -154,8 +154,9 @@ def test_killed_run_resumes_to_the_uninterrupted_result(tmp_path):
     try:
         deadline = time.time() + 300
         while time.time() < deadline and not ckpt.exists() and proc.poll() is None:
-            time.sleep(0.05)
-        time.sleep(1.0)
+            time.sleep(0.01)
+        # Killed at once: the checkpoint is written atomically, and a later kill lets a fast
+        # machine finish the run (whose last checkpoint is its end).
         proc.send_signal(signal.SIGKILL)
         proc.wait(timeout=60)
     finally:
