@@ -134,7 +134,7 @@ VARIANTS = {
     # RESULTS.md, "The wall points' multiplicity").
     **{f"implicit dashpots K={k}{r} closing walls{tag}": ({"bond_damping": "implicit", "solver": jc.Solver(
         max_iter=k, wall_multiplicity="closing", coefficients=c, **({"relaxation": 1.3} if r else {}))}, {})
-       for k in (50, 100, 200, 300, 500) for r in ("", " relaxation 1.3") for tag, c in (("", "float64"), (" f32", "float32"))},
+       for k in (50, 70, 100, 200, 300, 500) for r in ("", " relaxation 1.3") for tag, c in (("", "float64"), (" f32", "float32"))},
     "implicit dashpots K=25": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=25)}, {}),
     "implicit dashpots K=50 jacobi": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=50, method="jacobi")}, {}),
     "implicit dashpots K=50 global restart": ({"bond_damping": "implicit",
