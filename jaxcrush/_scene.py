@@ -93,8 +93,8 @@ class Solver:
             1 (1 / L); on the frictionless problem its momentum stays stable up to 4/3 (on a
             mode of eigenvalue lambda the iteration's roots stay inside the unit circle for
             every momentum weight while relaxation x lambda / lambda_max < 4/3), and a longer
-            step converges the slow global modes faster: case A's default solver takes 100
-            iterations at 1.3 where it took 200 at 1 (the paired runs that chose it:
+            step converges the slow global modes faster: at 1.3 case-A runs need half the
+            iterations per step they need at 1 (the paired runs that showed it:
             benchmarks/RESULTS.md, "Case A: fewer iterations with a longer step"); above 4/3 APGD warns (case-A runs
             diverge at 1.7). Default: 1.9 for Jacobi, 1.0 for APGD and Chebyshev. With friction a point's
             three rows share the step of its normal row (a scalar per point keeps the fixed points of De Saxce's
@@ -435,13 +435,13 @@ _CASE_FORCES = {"A": "energy", "B": "points"}
 _CASE_DAMPING = {"A": "implicit", "B": "implicit"}
 # The default solver's settings per (case, bond scheme), Solver fields over their own defaults
 # (APGD): the one home of these choices, made on paired-seed ensembles (benchmarks/RESULTS.md,
-# "Error against run time", "Case A: fewer iterations with a longer step" for case A's 100
-# iterations at relaxation 1.3, within 0.2 % of APGD 200 on Fmax at N = 500 and 2000 at half its
-# iteration-steps; "The wall points' multiplicity" for its closing wall points, which keep
-# delta_crit on the plateau seeds the step missed). The key's scheme is the bond damping, or "implicit springs"
+# "Error against run time"; "Case A: fewer iterations with a longer step" for case A's
+# relaxation 1.3; "The wall points' multiplicity" for its closing wall points and its 70
+# iterations, with which mean Fmax is within 0.15 % and mean delta_crit within 1.5 % of APGD 200
+# at relaxation 1 at N = 500 and 2000, alpha = 0 and 60 deg, at 0.35x its iteration-steps). The key's scheme is the bond damping, or "implicit springs"
 # (Scene.bond_springs, whose stiff bond rows need more iterations at their longer step: RESULTS.md,
 # "Implicit springs").
-DEFAULT_SOLVERS = {("A", "implicit"): {"max_iter": 100, "relaxation": 1.3, "wall_multiplicity": "closing"},
+DEFAULT_SOLVERS = {("A", "implicit"): {"max_iter": 70, "relaxation": 1.3, "wall_multiplicity": "closing"},
                    ("A", "explicit"): {"max_iter": 100},
                    ("B", "implicit"): {"max_iter": 500}, ("B", "explicit"): {"max_iter": 1000},
                    ("A", "implicit springs"): {"max_iter": 400}, ("B", "implicit springs"): {"max_iter": 800}}

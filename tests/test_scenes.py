@@ -67,20 +67,21 @@ def test_apgd_warns_above_its_stable_step_only():
 
 def test_the_default_numerics_follow_the_case():
     # Issue 4's grid (benchmarks/RESULTS.md): case A defaults to implicit dashpots (the
-    # fastest setting within 1 % / 2 % of the reference there), whose solve needs more
-    # iterations than the explicit scheme's; case B's frictional network needs more again,
-    # and defaults to implicit dashpots too (issue 26: within the round-off scatter of the
+    # fastest setting within 1 % / 2 % of the reference there); case B's frictional network
+    # needs more iterations per step, and defaults to implicit dashpots too (issue 26: within the round-off scatter of the
     # explicit scheme on Fmax over eight seeds). Every way of making a scene starts from
     # these, and a configuration's solver_* keys change only the fields they name.
     assert jc.default_bond_damping("A") == jc.default_bond_damping("B") == "implicit"
     # Case A's tangential springs make the "points" forces create energy: the energy form
     # there; case B keeps the paper's wording (benchmarks/RESULTS.md, "Bond forces in case A").
     assert (jc.default_bond_forces("A"), jc.default_bond_forces("B")) == ("energy", "points")
-    assert jc.default_solver("A", "explicit").max_iter <= jc.default_solver("A").max_iter < jc.default_solver("B").max_iter
+    assert max(jc.default_solver("A", d).max_iter for d in ("explicit", "implicit")) < jc.default_solver("B").max_iter
     # Case A's implicit default takes APGD's longer step (inside its 4/3 bound) and its closing
-    # wall points; another method keeps its own step and every wall point.
+    # wall points, with which 70 iterations follow APGD 200 at relaxation 1 (benchmarks/
+    # RESULTS.md, "The wall points' multiplicity"); another method keeps its own step and every
+    # wall point.
     a = jc.default_solver("A")
-    assert (a.method, a.relaxation, a.wall_multiplicity) == ("apgd", 1.3, "closing")
+    assert (a.method, a.max_iter, a.relaxation, a.wall_multiplicity) == ("apgd", 70, 1.3, "closing")
     assert jc.default_solver("A", "explicit").wall_multiplicity == jc.default_solver("B").wall_multiplicity == "all"
     jacobi = jc.default_solver("A", method="jacobi")
     assert (jacobi.relaxation, jacobi.wall_multiplicity) == (jc.Solver(method="jacobi").relaxation, "all") == (1.9, "all")
