@@ -4,7 +4,7 @@ compiled loop does per iteration, and the share of a step outside the solve.
     python benchmarks/solver_cost.py [--sizes 500 2000 5000] [--cases A B]
                                      [--dtypes float64 float32] [--methods apgd jacobi]
                                      [--kernels xla native] [--coefficients float64 float32]
-                                     [--iterations 100] [--profile] [--json out.jsonl] [--batch 2 8]
+                                     [--iterations 100] [--profile] [--rest] [--json out.jsonl] [--batch 2 8]
 
 For each size, case, dtype, method and kernel (``Solver.kernel``: the XLA program or the fused
 C++ kernel, each row measured in the same process) and precision of the rows' coefficients
@@ -19,7 +19,9 @@ PYTHONPATH=/tmp/old python benchmarks/solver_cost.py``). Where the tree has
 the posed problem of the next step. From the optimised HLO of the step: the operations of the solver's loop body (fusions,
 copies, scatters: one pass over memory each) and the bytes they write per iteration.
 ``--profile`` adds the five costliest operations of the body (XLA's own per-operation timings,
-``jax.profiler``; the XLA program only: the kernel is one custom call). For the kernel, the
+``jax.profiler``; the XLA program only: the kernel is one custom call); ``--rest`` the
+one-iteration step's time by stage (``rest_stages``: the bond forces' linearize and
+transpose, the kernel's input blocks and call, the rest). For the kernel, the
 largest difference of its impulses from the XLA program's (same coefficients) on the posed
 problem, relative to the largest impulse; with float32 coefficients also the difference from the
 same kernel's solve with float64 coefficients. The step at the
@@ -123,6 +125,40 @@ def _profile(f, args, ops, iterations, points):
     return [(name, t / 3 / iterations / points) for name, t in total.most_common(5)]
 
 
+# The stages of a step's rest, by the JAX operation each XLA operation came from (its op_name):
+# the energy form's bond forces (jax.linearize and its transpose), the kernel's input blocks and
+# its call (the solver's kernel branch), everything else (bond and contact geometry, dashpot
+# rows, the bookkeeping after the solve; with the XLA program, its iterations too).
+_STAGES = (("bond forces (linearize, transpose)", "jvp("), ("kernel call", "ffi_call"),
+           ("kernel input blocks", "cond/branch"), ("geometry, rows, bookkeeping", ""))
+
+
+def _stage(op_name):
+    return next(name for name, key in _STAGES if key in op_name)
+
+
+def rest_stages(program, args, repeats=5):
+    """``{stage: ms per call}`` of a compiled step from XLA's per-operation events
+    (``jax.profiler``), grouped by ``_STAGES``."""
+    hlo = program.as_text()
+    origin = {m.group(1): m.group(2) for m in re.finditer(r"%([\w.\-]+) = [^\n]*?op_name=\"([^\"]+)\"", hlo)}
+    folder = tempfile.mkdtemp()
+    try:
+        with jax.profiler.trace(folder):
+            for _ in range(repeats):
+                jax.block_until_ready(program(*args))
+        data = jax.profiler.ProfileData.from_file(glob.glob(f"{folder}/**/*.xplane.pb", recursive=True)[0])
+        total = collections.Counter()
+        for plane in data.planes:
+            for line in plane.lines:
+                for event in line.events:
+                    if event.name in origin:
+                        total[_stage(origin[event.name])] += event.duration_ns
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+    return {name: total[name] / repeats / 1e6 for name, _ in _STAGES}
+
+
 def loaded(tess, case, dtype, method, kernel="xla", coefficients="float64"):
     """``(scene, model, params, state, points)``: the scene after its loading steps (with the
     XLA program), its solver set to ``kernel`` where the tree has ``Solver.kernel`` (and to
@@ -156,7 +192,7 @@ def _posed_solver(scene, model, params, k):
     return lambda c, vf, wf, ii, st: solve_contacts(model, c, params, sc, vf, wf, ii, st, model.dt)
 
 
-def measure(tess, case, dtype, method, kernel, coefficients, iterations, profile):
+def measure(tess, case, dtype, method, kernel, coefficients, iterations, profile, rest=False):
     scene, model, params, state, points = loaded(tess, case, dtype, method, kernel, coefficients)
 
     def one_step(k):
@@ -168,8 +204,8 @@ def measure(tess, case, dtype, method, kernel, coefficients, iterations, profile
     # One step at the scene's iteration count against one with 1: the iteration within a
     # whole step. (Only the step's public pieces: this runs against older trees of the code.)
     k = scene.solver.max_iter
-    long = one_step(k)
-    step_s, one_s = step_seconds(long, repeats=3), step_seconds(one_step(1))
+    long, one = one_step(k), one_step(1)
+    step_s, one_s = step_seconds(long, repeats=3), step_seconds(one)
     per_step_iteration = (step_s - one_s) / (k - 1)
     ops = loop_body_ops(long.as_text()) if kernel == "xla" else []
     row = dict(n=tess.n_cells, case=case, dtype=dtype, method=method, kernel=kernel, coefficients=coefficients,
@@ -181,6 +217,8 @@ def measure(tess, case, dtype, method, kernel, coefficients, iterations, profile
     row["bytes_written_per_point"] = row["body_bytes_written"] / points
     if profile and ops:
         row["costliest"] = _profile(lambda s: long(model, params, s), (state,), ops, k, points)
+    if rest:
+        row["rest_ms"] = rest_stages(one, (model, params, state))
     if pose is not None:
         # The solve alone, on the posed problem of the next step.
         posed = jax.jit(pose, static_argnums=0)(scene, model, params, state)
@@ -261,6 +299,9 @@ def _table(args, columns, measure_row, cells, extras=(None,)):
                   f"| {cells(row)} |", flush=True)
             if args.profile and "costliest" in row:
                 print("    costliest: " + ", ".join(f"{name} {ns:.2f} ns" for name, ns in row["costliest"]))
+            if "rest_ms" in row:
+                print("    one-iteration step, ms: " + ", ".join(f"{name} {ms:.2f}" for name, ms in row["rest_ms"].items())
+                      + f" (sum {sum(row['rest_ms'].values()):.2f})")
             _append(args.json, row)
 
 
@@ -293,6 +334,8 @@ def main():
     ap.add_argument("--iterations", type=int, default=100, help="K: the posed solve runs K + 1 iterations")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--profile", action="store_true", help="the five costliest loop-body operations")
+    ap.add_argument("--rest", action="store_true",
+                    help="the one-iteration step's time by stage (XLA's per-operation events, _STAGES)")
     ap.add_argument("--batch", type=int, nargs="+", default=None,
                     help="instead: the posed solve of this many vmapped members against the single solve")
     ap.add_argument("--json", default=None, help="append one JSON line per row to this file")
@@ -309,7 +352,7 @@ def main():
     _table(args, ["ms per iteration", "ns per point and iteration (in a step / the solve alone)",
                   "loop-body ops (fusions, copies)", "bytes written per point and iteration",
                   "s per step (iterations)", "outside the solve", "difference from the XLA impulses"],
-           lambda t, c, d, m, k, f, _: measure(t, c, d, m, k, f, args.iterations, args.profile), _step_cells)
+           lambda t, c, d, m, k, f, _: measure(t, c, d, m, k, f, args.iterations, args.profile, args.rest), _step_cells)
 
 
 if __name__ == "__main__":
