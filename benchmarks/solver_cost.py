@@ -126,10 +126,12 @@ def _profile(f, args, ops, iterations, points):
 
 
 # The stages of a step's rest, by the JAX operation each XLA operation came from (its op_name):
-# the energy form's bond forces (jax.linearize and its transpose), the kernel's input blocks and
-# its call (the solver's kernel branch), everything else (bond and contact geometry, dashpot
-# rows, the bookkeeping after the solve; with the XLA program, its iterations too).
-_STAGES = (("bond forces (linearize, transpose)", "jvp("), ("kernel call", "ffi_call"),
+# the energy form's bond forces where a tree forms them by jax.linearize and its transpose
+# (before 2026-12-24's closed form: since, they count with the geometry), the kernel's input
+# blocks and its call (the solver's kernel branch), everything else (bond and contact geometry,
+# bond forces, dashpot rows, the bookkeeping after the solve; with the XLA program, its
+# iterations too).
+_STAGES = (("bond forces by jax.linearize (trees before the closed form)", "jvp("), ("kernel call", "ffi_call"),
            ("kernel input blocks", "cond/branch"), ("geometry, rows, bookkeeping", ""))
 
 

@@ -9,7 +9,7 @@ from scipy.spatial.transform import Rotation
 
 import jaxcrush as jc
 from jaxcrush.dynamics import rotation as rot
-from jaxcrush.dynamics.bonds import bond_geometry, bond_update, elastic_energy, stretch_at
+from jaxcrush.dynamics.bonds import bond_geometry, bond_update, dashpot_eta, elastic_energy, stretch_at
 from jaxcrush.dynamics.contacts import contact_geometry
 from jaxcrush.dynamics.scan import kinetic_energy
 from jaxcrush.model.prepare import prepare
@@ -221,6 +221,42 @@ def test_rigid_motion_creates_no_bond_force(mode):
         w = jnp.tile(spin, (60, 1))
         force, torque = forces(model, params, scene, state, u, q, v, w)[:2]
         assert np.abs(force).max() < 1e-15 and np.abs(torque).max() < 1e-15
+
+
+@pytest.mark.parametrize("damping", ["explicit", "implicit"])
+def test_energy_form_forces_are_minus_the_energy_gradient(damping):
+    """The energy form's closed-form forces and torques equal minus the gradient of 0.5 sum
+    (k Delta^2 + dashpot) by automatic differentiation of ``stretch_at`` in the displacements and
+    world-frame spins, and its explicit dashpots' rates the stretch's derivative along the motion
+    (jvp), at a configuration whose cells turn apart by up to ~0.3 rad (the mean rotation's rate
+    weights far from 1/2)."""
+    tess = jc.tessellate_cylinder(30, seed=2)
+    scene = jc.Scene(walls=(), wall_friction=False, bond_forces="energy", bond_damping=damping)
+    params = free_params(sigma_n=1e3, sigma_t=1e3, damping=0.3)
+    model, params, state = jc.init(tess, scene, params)
+    rng = np.random.default_rng(3)
+    n = tess.n_cells
+    turn = Rotation.from_rotvec([0.4, -0.2, 0.7]) * Rotation.from_rotvec(0.15 * rng.standard_normal((n, 3)))
+    q = jnp.asarray(np.roll(turn.as_quat(), 1, axis=1))  # scalar first
+    u = jnp.asarray(1e-2 * rng.standard_normal((n, 3)))
+    v, w = jnp.asarray(rng.standard_normal((n, 3))), jnp.asarray(rng.standard_normal((n, 3)))
+    force, torque = forces(model, params, scene, state, u, q, v, w)[:2]
+
+    def stretch(du, spin):
+        return stretch_at(model, u + du, rot.integrate(q, spin, 1.0), 3)
+
+    zero = jnp.zeros((n, 3))
+    rate = jax.jvp(stretch, (zero, zero), (v, w))[1]
+    k = np.outer(np.asarray(model.bond_area / model.bond_length), [params.k_n, params.k_t, params.k_t])
+    tension = k * np.asarray(stretch(zero, zero))
+    if damping == "explicit":
+        tension = tension + np.asarray(dashpot_eta(model, params, 3)) * np.asarray(rate)
+    grad_u, grad_spin = jax.grad(lambda du, spin: jnp.sum(jnp.asarray(tension) * stretch(du, spin)), (0, 1))(zero, zero)
+    scale = float(jnp.max(jnp.abs(grad_u)))
+    np.testing.assert_allclose(force, -grad_u, rtol=0, atol=1e-12 * scale)
+    np.testing.assert_allclose(torque, -grad_spin, rtol=0, atol=1e-12 * scale)
+    # Not trivially zero: the torques carry the frame's turn (about the grad's size).
+    assert float(jnp.max(jnp.abs(grad_spin))) > 1e-2 * scale
 
 
 @pytest.mark.slow

@@ -16,7 +16,6 @@ k_t* |Delta_s| >= l0 sigma_t (shear), i.e. at Delta_max = l0 sigma / k*.
 
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
 
 from . import rotation as rot
@@ -24,7 +23,7 @@ from . import vec
 from .state import SHEAR_S, SHEAR_T, TENSION
 
 __all__ = ["bond_geometry", "bond_stretch", "bond_update", "dashpot_eta", "bond_row_eta", "elastic_energy",
-           "stretch_at"]
+           "seed_vector", "stretch_at"]
 
 
 def bond_geometry(model, displacement, rotation):
@@ -111,6 +110,28 @@ def _strength(model, params, n_comp):
     return sigma[:, :n_comp]
 
 
+def seed_vector(model, delta):
+    """The seed-seed vectors ``d = l0 n0 + delta`` (a vector of ``[b]``) from ``bond_geometry``'s
+    ``delta``."""
+    return vec.add(vec.scale(model.bond_length, vec.parts(model.bond_frame[:, 0])), delta)
+
+
+def _stretch_rows(model, rotation, frame, arm, seed, n_comp):
+    """The energy form's stretch rates as rows: ``dDelta_m/dt = e_m . (v_q - v_p) + ang_q,m . w_q
+    - ang_p,m . w_p`` with ``ang_q,m = arm_q x e_m + B^T (e_m x d)`` and ``ang_p,m = arm_p x e_m -
+    A^T (e_m x d)``, the frame's turn with the pair's mean rotation, whose angular velocity is
+    ``A w_p + B w_q`` exactly (``rotation.mean_rotation_rate``): the gradient of ``bond_stretch``
+    in the displacements and world-frame spins, in closed form. Returns ``(e, ang_p, ang_q)``,
+    ``n_comp`` rows each."""
+    p, q = model.bond_cells[:, 0], model.bond_cells[:, 1]
+    weight = rot.mean_rotation_rate(vec.at(rotation, p), vec.at(rotation, q))
+    e = tuple(frame[:n_comp])
+    turn = tuple(vec.cross(row, seed) for row in e)
+    ang_p = tuple(vec.sub(vec.cross(arm[0], row), rot.rate_adjoint(weight[0], t)) for row, t in zip(e, turn))
+    ang_q = tuple(vec.add(vec.cross(arm[1], row), rot.rate_adjoint(weight[1], t)) for row, t in zip(e, turn))
+    return e, ang_p, ang_q
+
+
 def stretch_at(model, displacement, rotation, n_comp: int):
     """``[b, n_comp]`` bond stretches of a configuration."""
     frame, frame_change, _, delta = bond_geometry(model, displacement, rotation)
@@ -149,16 +170,16 @@ def bond_update(model, params, scene, state, geometry, displacement, rotation, v
     frame, frame_change, arm_change, delta = geometry
     p, q = model.bond_cells[:, 0], model.bond_cells[:, 1]
     n = model.mass.shape[0]
+    stretch = bond_stretch(model, frame, frame_change, delta, n_comp)
+    arm = tuple(vec.add(model.bond_arm[:, s], arm_change[s]) for s in (0, 1))
     if scene.bond_forces == "energy":
-        def stretch_fn(u, spin):
-            return stretch_at(model, u, rot.integrate(rotation, spin, 1.0), n_comp)
-
-        spin0 = jnp.zeros_like(angular_velocity)
-        stretch, linear = jax.linearize(stretch_fn, displacement, spin0)
-        rate = linear(velocity, angular_velocity)
+        e, ang_p, ang_q = _stretch_rows(model, rotation, frame, arm, seed_vector(model, delta), n_comp)
+        if scene.bond_damping == "explicit":
+            dv = vec.sub(vec.at(velocity, q), vec.at(velocity, p))
+            wp, wq = vec.at(angular_velocity, p), vec.at(angular_velocity, q)
+            rate = jnp.stack([vec.dot(e[m], dv) + vec.dot(ang_q[m], wq) - vec.dot(ang_p[m], wp)
+                              for m in range(n_comp)], axis=1)
     else:
-        stretch = bond_stretch(model, frame, frame_change, delta, n_comp)
-        arm = tuple(vec.add(model.bond_arm[:, s], arm_change[s]) for s in (0, 1))
         if scene.bond_damping == "explicit":
             def point_velocity(cells, s):
                 return vec.add(vec.at(velocity, cells), vec.cross(vec.at(angular_velocity, cells), arm[s]))
@@ -193,17 +214,17 @@ def bond_update(model, params, scene, state, geometry, displacement, rotation, v
         tension = jnp.where(intact[:, None], k * stretch, 0.0)
     if smooth:
         tension = tension * (1.0 - damage)[:, None]
+    f = vec.scale(-1.0, vec.combine(tension, frame[:n_comp]))
     if scene.bond_forces == "energy":
-        grad_u, grad_spin = jax.linear_transpose(linear, displacement, spin0)(tension)
-        force, torque = -grad_u, -grad_spin
+        # Minus the energy's gradient: the rows above transposed onto the tensions.
+        torque_q = vec.scale(-1.0, vec.combine(tension, ang_q))
+        torque_p = vec.combine(tension, ang_p)
     else:
-        f = vec.scale(-1.0, vec.combine(tension, frame[:n_comp]))
-        # Rows [2b, 6] of (force, torque) components, on q then (opposite) on p.
-        both = vec.scatter_add(jnp.concatenate([
-            vec.join(f + vec.cross(arm[1], f)),
-            -vec.join(f + vec.cross(arm[0], f)),
-        ]), jnp.concatenate([q, p]), n)
-        force, torque = both[:, :3], both[:, 3:]
+        torque_q, torque_p = vec.cross(arm[1], f), vec.scale(-1.0, vec.cross(arm[0], f))
+    # Rows [2b, 6] of (force, torque) components, on q then on p.
+    both = vec.scatter_add(jnp.concatenate([vec.join(f + torque_q), vec.join(vec.scale(-1.0, f) + torque_p)]),
+                           jnp.concatenate([q, p]), n)
+    force, torque = both[:, :3], both[:, 3:]
     if smooth:
         health = (1.0 - damage)[:, None]
         damping_power = jnp.sum(jnp.where(intact[:, None], health * eta * rate**2, 0.0)) if explicit else 0.0

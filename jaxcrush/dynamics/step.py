@@ -25,7 +25,7 @@ import jax.numpy as jnp
 from . import rotation as rot
 from . import vec
 from .pytree import pytree_dataclass
-from .bonds import bond_geometry, bond_row_eta, bond_update
+from .bonds import bond_geometry, bond_row_eta, bond_update, seed_vector
 from .contacts import contact_geometry, relative_velocities
 from .dashpots import dashpot_rows
 from .solver import solve_contacts
@@ -117,11 +117,11 @@ def pose(scene, model, params, state: State) -> Posed:
         if scene.bond_breakage == "smooth":
             eta = eta * (1.0 - damage)[:, None]
         arm = tuple(vec.add(model.bond_arm[:, s], geometry[2][s]) for s in (0, 1))
-        seed_vector = None
+        seed = None
         if scene.bond_forces == "energy":
-            seed_vector = vec.add(vec.scale(model.bond_length, vec.parts(model.bond_frame[:, 0])), geometry[3])
+            seed = seed_vector(model, geometry[3])
         contacts = contacts.replace(dashpots=dashpot_rows(model, scene, geometry[0], arm, eta, intact, inv_inertia,
-                                                          seed_vector))
+                                                          seed))
         start = start + (state.bond_impulse,)
     if not scene.solver.warm_start:
         start = tuple(jnp.zeros_like(s) for s in start)
