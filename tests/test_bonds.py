@@ -34,7 +34,7 @@ def forces(model, params, scene, state, u, q, v=None, w=None):
     v = jnp.zeros((n, 3)) if v is None else v
     w = jnp.zeros((n, 3)) if w is None else w
     geo = bond_geometry(model, u, q)
-    return bond_update(model, params, scene, state, geo, u, q, v, w)
+    return bond_update(model, params, scene, state, geo, q, v, w)
 
 
 @pytest.mark.parametrize("mode", ["points", "energy"])

@@ -138,12 +138,12 @@ def stretch_at(model, displacement, rotation, n_comp: int):
     return bond_stretch(model, frame, frame_change, delta, n_comp)
 
 
-def bond_update(model, params, scene, state, geometry, displacement, rotation, velocity, angular_velocity):
+def bond_update(model, params, scene, state, geometry, rotation, velocity, angular_velocity):
     """Break overloaded bonds and compute the forces of the intact ones.
 
     Args:
-        geometry: ``bond_geometry(...)`` of the configuration ``(displacement [n, 3],
-            rotation [n, 4])`` where the forces are evaluated.
+        geometry: ``bond_geometry(...)`` of the configuration (displacement ``[n, 3]``,
+            ``rotation [n, 4]``) where the forces are evaluated.
         velocity, angular_velocity: ``[n, 3]`` velocities for the dashpots (with
             ``scene.bond_damping == "implicit"`` the dashpots are left to the contact solve,
             ``dynamics.dashpots``, and only the springs act here).

@@ -100,7 +100,7 @@ def pose(scene, model, params, state: State) -> Posed:
 
     geometry = bond_geometry(model, disp_m, rot_m)
     force, torque, intact, broken_now, mode, damping_power, released, damage = bond_update(
-        model, params, scene, state, geometry, disp_m, rot_m, v, w
+        model, params, scene, state, geometry, rot_m, v, w
     )
     inertia = world_tensor(rot_m, model.inertia)
     inv_inertia = world_tensor(rot_m, model.inv_inertia)
