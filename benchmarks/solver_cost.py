@@ -105,13 +105,13 @@ def loop_body_ops(hlo_text):
     return best
 
 
-def _profile(f, args, ops, iterations, points):
-    """The five costliest loop-body operations, ns per point and iteration each."""
-    names = {name for name, _, _ in ops}
+def _event_ns(f, args, names, repeats):
+    """``Counter {operation name: ns}`` of XLA's per-operation events (``jax.profiler``) over
+    ``repeats`` calls of ``f(*args)``, for the operations in ``names``."""
     folder = tempfile.mkdtemp()
     try:
         with jax.profiler.trace(folder):
-            for _ in range(3):
+            for _ in range(repeats):
                 jax.block_until_ready(f(*args))
         data = jax.profiler.ProfileData.from_file(glob.glob(f"{folder}/**/*.xplane.pb", recursive=True)[0])
         total = collections.Counter()
@@ -122,6 +122,12 @@ def _profile(f, args, ops, iterations, points):
                         total[event.name] += event.duration_ns
     finally:
         shutil.rmtree(folder, ignore_errors=True)
+    return total
+
+
+def _profile(f, args, ops, iterations, points):
+    """The five costliest loop-body operations, ns per point and iteration each."""
+    total = _event_ns(f, args, {name for name, _, _ in ops}, 3)
     return [(name, t / 3 / iterations / points) for name, t in total.most_common(5)]
 
 
@@ -144,20 +150,9 @@ def rest_stages(program, args, repeats=5):
     (``jax.profiler``), grouped by ``_STAGES``."""
     hlo = program.as_text()
     origin = {m.group(1): m.group(2) for m in re.finditer(r"%([\w.\-]+) = [^\n]*?op_name=\"([^\"]+)\"", hlo)}
-    folder = tempfile.mkdtemp()
-    try:
-        with jax.profiler.trace(folder):
-            for _ in range(repeats):
-                jax.block_until_ready(program(*args))
-        data = jax.profiler.ProfileData.from_file(glob.glob(f"{folder}/**/*.xplane.pb", recursive=True)[0])
-        total = collections.Counter()
-        for plane in data.planes:
-            for line in plane.lines:
-                for event in line.events:
-                    if event.name in origin:
-                        total[_stage(origin[event.name])] += event.duration_ns
-    finally:
-        shutil.rmtree(folder, ignore_errors=True)
+    total = collections.Counter()
+    for name, ns in _event_ns(program, args, origin, repeats).items():
+        total[_stage(origin[name])] += ns
     return {name: total[name] / repeats / 1e6 for name, _ in _STAGES}
 
 
