@@ -240,6 +240,7 @@ def _cmd_info(args) -> int:
 
 def _cmd_reproduce(args) -> int:
     from .study.report import write_report
+    from .run.checkpoint import remove_empty
     from .study.study import PAPER_ALPHAS, PARTIAL_STUDY, Study, run_study, study_solvers
 
     if args.study is not None:
@@ -254,9 +255,11 @@ def _cmd_reproduce(args) -> int:
     cases = tuple(dict.fromkeys(args.cases))
     sizes = tuple(args.sizes or ())
     command = " ".join(["jaxcrush reproduce"] + sys.argv[2:]) if args.command_line is None else args.command_line
-    # Every finished run is kept in the partial study, so that an interrupted study (Ctrl-C, a
-    # session's end) resumes where it stopped; the partial file goes once the report is written.
+    # Every finished run is kept in the partial study, and the running ones checkpoint about once
+    # a minute, so that an interrupted study (Ctrl-C, a session's end) resumes where it stopped;
+    # both go once the report is written.
     partial = pathlib.Path(args.out) / PARTIAL_STUDY
+    checkpoints = pathlib.Path(args.out) / "checkpoints"
     planned = Study(cells=args.cells, replicates=args.replicates, alphas=alphas, sizes=sizes, runs=[], wall_time=0.0,
                     cases=cases, max_displacement=args.max_displacement, bond_damping=args.bond_damping,
                     coefficients=args.coefficients,
@@ -294,7 +297,7 @@ def _cmd_reproduce(args) -> int:
         study = run_study(args.cells, args.replicates, alphas=alphas, sizes=sizes, cases=cases,
                           batch_size=args.batch_size, max_displacement=args.max_displacement,
                           bond_damping=args.bond_damping, coefficients=args.coefficients, solvers=planned.solvers,
-                          processes=_layout(args),
+                          processes=_layout(args), checkpoint_dir=checkpoints,
                           previous=kept.copy(),
                           on_summary=keep)
     except KeyboardInterrupt:
@@ -304,6 +307,7 @@ def _cmd_reproduce(args) -> int:
     study = study.replace_runs(study.runs, wall_time=spent + study.wall_time, command="; ".join(commands))
     path = write_report(study, args.out)
     partial.unlink(missing_ok=True)
+    remove_empty(checkpoints)
     print(f"wrote {path} and the figures in {args.out} ({study.wall_time:.0f} s)")
     return 0
 

@@ -177,3 +177,70 @@ def test_bad_member_is_refused_before_any_run():
         jc.simulate_ensemble(ms, processes=0, **CONTROL)
     with pytest.raises(ValueError, match="devices and processes > 1 exclude each other"):
         jc.simulate_ensemble(ms, processes=2, devices=jax.devices(), **CONTROL)
+
+
+def _same_runs(a, b):
+    return all(x.fmax == y.fmax and x.status == y.status and np.array_equal(x.wall_normal_force, y.wall_normal_force)
+               and np.array_equal(x.bond_break_step, y.bond_break_step) for x, y in zip(a, b))
+
+
+def _counting_chunks(monkeypatch):
+    """Count the compiled chunks the ensembles run from here on: ``counter["n"]``; a chunk
+    numbered ``counter["fail_at"]`` raises instead."""
+    import jaxcrush.run.ensemble as ensemble
+
+    counter = {"n": 0, "fail_at": None}
+    call = ensemble._Program.__call__
+
+    def counting(self, *args):
+        counter["n"] += 1
+        if counter["n"] == counter["fail_at"]:
+            raise RuntimeError(f"stopped in chunk {counter['n']}")
+        return call(self, *args)
+
+    monkeypatch.setattr(ensemble._Program, "__call__", counting)
+    return counter
+
+
+def test_a_stopped_batch_resumes_from_its_checkpoint_as_if_never_stopped(tmp_path, monkeypatch):
+    import jaxcrush.run.ensemble as ensemble
+
+    ms = members(2)
+    chunks = _counting_chunks(monkeypatch)
+    whole = jc.simulate_ensemble(ms, batch_size=2, **CONTROL)
+    n_whole = chunks["n"]
+    monkeypatch.setattr(ensemble, "BATCH_CHECKPOINT_SECONDS", 0.0)  # a checkpoint after every chunk
+    chunks.update(n=0, fail_at=3)
+    with pytest.raises(RuntimeError, match="stopped in chunk 3"):
+        jc.simulate_ensemble(ms, batch_size=2, checkpoint_dir=tmp_path, **CONTROL)
+    (saved,) = tmp_path.iterdir()
+    chunks.update(n=0, fail_at=None)
+    resumed = jc.simulate_ensemble(ms, batch_size=2, checkpoint_dir=tmp_path, **CONTROL)
+    # Bit for bit the uninterrupted runs, after only the chunks the checkpoint did not hold;
+    # the batch's file goes once both members are handed on.
+    assert _same_runs(resumed, whole)
+    assert n_whole > 3 and chunks["n"] == n_whole - 2
+    assert not saved.exists() and not any(tmp_path.iterdir())
+
+
+def test_members_finished_before_a_stop_are_handed_on_from_the_checkpoint(tmp_path, monkeypatch):
+    ms = members(2)
+    whole = jc.simulate_ensemble(ms, batch_size=2, **CONTROL)
+
+    def lost(i, r):  # the caller fails on the first result: neither is kept
+        raise OSError("disk full")
+
+    with pytest.raises(OSError, match="disk full"):
+        jc.simulate_ensemble(ms, batch_size=2, checkpoint_dir=tmp_path, on_result=lost, **CONTROL)
+    assert len(list(tmp_path.iterdir())) == 1
+    chunks = _counting_chunks(monkeypatch)
+    got = []
+    again = jc.simulate_ensemble(ms, batch_size=2, checkpoint_dir=tmp_path, on_result=lambda i, r: got.append(i),
+                                 **CONTROL)
+    assert chunks["n"] == 0 and sorted(got) == [0, 1] and _same_runs(again, whole)
+    assert not any(tmp_path.iterdir())
+    # A checkpoint is its batch's own: another batch (one of the members alone) starts afresh.
+    with pytest.raises(OSError):
+        jc.simulate_ensemble(ms, batch_size=2, checkpoint_dir=tmp_path, on_result=lost, **CONTROL)
+    alone = jc.simulate_ensemble(ms[:1], batch_size=1, checkpoint_dir=tmp_path, **CONTROL)
+    assert chunks["n"] > 0 and alone[0].steps == whole[0].steps and len(list(tmp_path.iterdir())) == 1

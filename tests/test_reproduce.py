@@ -194,12 +194,16 @@ def test_an_interrupted_reproduce_resumes_from_its_partial_study(tmp_path, monke
     assert "rerun the same command with --resume" in capsys.readouterr().err
     partial = Study.load(out / PARTIAL_STUDY)
     assert len(partial.runs) == 2 and not (out / "report.md").exists()
+    # The third run had ended: its batch's checkpoint holds it, and the resumed study takes it
+    # from there without running it again.
+    assert len(list((out / "checkpoints").iterdir())) == 1
     monkeypatch.setattr(study_module, "summarise", summarise)
     assert main(args) == 2  # without --resume the partial study is not overwritten
     assert "pass --resume" in capsys.readouterr().err
     assert len(Study.load(out / PARTIAL_STUDY).runs) == 2
     assert main(args + ["--resume"]) == 0
     assert not (out / PARTIAL_STUDY).exists() and (out / "report.md").exists()
+    assert not (out / "checkpoints").exists()
     final = Study.load(out / "study.npz")
     assert len(final.runs) == 4 and len(calls) == 3  # the resumed part ran with the real summarise
     for a in partial.runs:

@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import os
+import pathlib
 import time as _time
 from collections.abc import Callable, Collection, Sequence
 
@@ -36,6 +38,8 @@ from ..dynamics.state import initial_state
 from ..model.build import capacities, pad_model, to_device
 from ..model.prepare import (DT_SAFETY, cast_params, check_dt, check_dt_safety, check_inputs, check_loading,
                              choose_dt, host_model, steps_per_record, with_time_step)
+from .checkpoint import (BATCH_CHECKPOINT_SECONDS, batch_fingerprint, fingerprint, load_batch_checkpoint,
+                         save_batch_checkpoint)
 from .pool import WorkerPool
 from .simulate import RunTracker, zeta0_of
 
@@ -75,7 +79,8 @@ def simulate_ensemble(members: Sequence[Member], *, batch_size: int | None = Non
                       record_interval: float = RunControl.record_interval,
                       records_per_chunk: int = RunControl.records_per_chunk, max_steps: int | None = None,
                       on_result: Callable[[int, Result], None] | None = None,
-                      progress: bool = True, processes: int = 1, skip: Collection[int] = ()) -> list[Result | None]:
+                      progress: bool = True, processes: int = 1, skip: Collection[int] = (),
+                      checkpoint_dir: str | os.PathLike | None = None) -> list[Result | None]:
     """Run every member (the run control of ``simulate``) and return their results in order.
 
     Args:
@@ -101,18 +106,28 @@ def simulate_ensemble(members: Sequence[Member], *, batch_size: int | None = Non
             their groups, so that the others run with the time step, capacities and batches
             they would have had with them (to finish an interrupted ensemble as it would have
             run; a skipped member shifted in units of zeta0 still has its zeta0 measured).
+        checkpoint_dir: a folder for the batches' checkpoints (``run.checkpoint``): each
+            running batch saves its state and records there about once a minute
+            (``BATCH_CHECKPOINT_SECONDS``), in a file named by its fingerprint, and a batch
+            whose file is there resumes from it (its members then end as if never stopped, and
+            their ``wall_time`` counts the time before the stop); a batch's file is removed once
+            ``on_result`` has returned for all of its members. None: no checkpoints.
         The other arguments are those of ``simulate``.
     """
     control = RunControl(max_displacement, stop_after_peak, record_interval, records_per_chunk, max_steps)
     check_dt_safety(dt_safety)
     check_dt(dt)
     _check_processes(processes, devices)
+    if checkpoint_dir is not None and jax.process_count() > 1:
+        raise ValueError(f"checkpoint_dir must be None in a jax.distributed run ({jax.process_count()} processes "
+                         f"would share its files), got {checkpoint_dir!r}")
     skip = frozenset(skip)
     bad = [i for i in skip if not (isinstance(i, (int, np.integer)) and 0 <= i < len(members))]
     if bad:
         raise ValueError(f"skip must hold member indices in [0, {len(members)}), got {sorted(bad)}")
+    checkpoint_dir = None if checkpoint_dir is None else pathlib.Path(checkpoint_dir)
     options = dict(batch_size=batch_size, devices=devices, dt=dt, dt_safety=dt_safety, control=control,
-                   on_result=on_result, progress=progress, built={}, skip=skip)
+                   on_result=on_result, progress=progress, built={}, skip=skip, checkpoint_dir=checkpoint_dir)
     if processes == 1:
         return _simulate_ensemble(members, None, **options)
     # Started first: the workers import JAX while this process prepares the members.
@@ -121,7 +136,7 @@ def simulate_ensemble(members: Sequence[Member], *, batch_size: int | None = Non
 
 
 def _simulate_ensemble(members, pool: WorkerPool | None, *, batch_size, devices, dt, dt_safety, control,
-                       on_result, progress, built, skip=frozenset()):
+                       on_result, progress, built, checkpoint_dir, skip=frozenset()):
     """``simulate_ensemble``, its batches run here on ``devices`` or, with a ``pool``, by its
     workers, each on its own device. ``built`` holds the host models made so far (``_host``),
     shared with the zeta0 runs."""
@@ -147,7 +162,7 @@ def _simulate_ensemble(members, pool: WorkerPool | None, *, batch_size, devices,
         prepared.append((host, info))
     zeta0 = _zeta0s(members, pool, dict(batch_size=batch_size, devices=None if pool else devices, dt=dt,
                                         dt_safety=dt_safety, control=control, progress=progress, on_result=None,
-                                        built=built))
+                                        built=built, checkpoint_dir=checkpoint_dir))
     for i in np.flatnonzero(np.isfinite(zeta0)):
         # The shifted scene may have other wall candidates than the unshifted one: rebuild.
         members[i] = dataclasses.replace(members[i], scene=members[i].scene.with_zeta0(float(zeta0[i])))
@@ -168,8 +183,14 @@ def _simulate_ensemble(members, pool: WorkerPool | None, *, batch_size, devices,
         for start in range(0, len(index), length):
             run = [i for i in index[start:start + length] if i not in skip]
             if run:
+                path = None
+                if checkpoint_dir is not None:
+                    key = batch_fingerprint([fingerprint(members[i].tessellation, members[i].scene, members[i].params,
+                                                         group_dt, record_every, control.records_per_chunk)
+                                             for i in run], length, group_caps)
+                    path = checkpoint_dir / f"batch-{key}.h5"
                 batches.append(_Batch(scene, tuple(run), [members[i] for i in run], [prepared[i] for i in run], length,
-                                      group_caps, group_dt, record_every, control))
+                                      group_caps, group_dt, record_every, control, path))
     results: list[Result | None] = [None] * len(members)
     bar = _progress(progress, len(members) - len(skip))
     if pool is not None:
@@ -180,12 +201,16 @@ def _simulate_ensemble(members, pool: WorkerPool | None, *, batch_size, devices,
     else:
         cache = {"devices": devices}
         finished = ((batch, item) for batch in batches for item in _run_batch(batch, cache))
+    if checkpoint_dir is not None:
+        checkpoint_dir.mkdir(parents=True, exist_ok=True)
     with contextlib.closing(finished):
         for batch, (j, result) in finished:
             i = batch.index[j]
             results[i] = dataclasses.replace(result, zeta0=float(zeta0[i]))
             if on_result is not None:
                 on_result(i, results[i])
+            if batch.checkpoint is not None and all(results[k] is not None for k in batch.index):
+                batch.checkpoint.unlink(missing_ok=True)
             if bar is not None:
                 bar.update(1)
     if bar is not None:
@@ -279,7 +304,7 @@ def _zeta0s(members: list[Member], pool: WorkerPool | None, options: dict) -> np
 class _Batch:
     """One batch of a group: ``members`` (the ensemble's ``index``; ``prepared``: each one's
     host model before its time step and its info) padded to ``caps``, run ``length`` wide at
-    time step ``dt`` by the group's program."""
+    time step ``dt`` by the group's program; ``checkpoint``: its checkpoint file (or None)."""
 
     scene: Scene
     index: tuple
@@ -290,6 +315,7 @@ class _Batch:
     dt: float
     record_every: int
     control: RunControl
+    checkpoint: pathlib.Path | None = None
 
 
 class _Program:
@@ -340,23 +366,52 @@ def _run_batch(batch: _Batch, cache: dict):
     model, params, state = _to_global((model, params, state), program.sharding)
 
     trackers = [RunTracker(check_loading(m.scene), batch.control, info) for m, info in zip(members, infos)]
+    finals: dict = {}  # position -> final host state of the members finished
+    spent = 0.0  # wall time before a resumed checkpoint
+    if batch.checkpoint is not None:
+        final_template = jax.tree_util.tree_map(lambda a: a[0], _fetch(state))
+        saved = load_batch_checkpoint(batch.checkpoint, batch.checkpoint.stem.removeprefix("batch-"), _fetch(state),
+                                      final_template)
+        if saved is not None:
+            host_state, records, finals, spent = saved
+            state = _to_global(host_state, program.sharding)
+            bad_step, bad_quantity = _fetch((state.bad_step, state.bad_quantity))
+            for j, t in enumerate(trackers):
+                if j in records:
+                    t.update(records[j], int(bad_step[j]), int(bad_quantity[j]))
     compiles_here = program.compiled is None
     t0 = _time.perf_counter()
+
+    def finish(j):
+        m = members[j]
+        wall = spent + _time.perf_counter() - t0 - (program.compile_time if compiles_here else 0.0)
+        return j, trackers[j].result(m.tessellation, m.scene, m.params, finals[j], infos[j], program.record_every,
+                                     wall, program.compile_time)
+
+    for j in sorted(finals):
+        yield finish(j)
+    saved_at = _time.perf_counter()
     while any(t.status is None for t in trackers):
         rules = [t.rule(scene.dtype) for t in trackers] + [trackers[-1].rule(scene.dtype)] * fill
         rule = _to_global(jax.tree_util.tree_map(lambda *xs: np.stack(xs), *rules), program.sharding)
         state, rec = program(model, params, state, rule)
         rec, bad_step, bad_quantity = _fetch((rec, state.bad_step, state.bad_quantity))
+        ended = []
         for j, t in enumerate(trackers):
             if t.status is not None:
                 continue
             t.update({k: v[j] for k, v in rec.items()}, int(bad_step[j]), int(bad_quantity[j]))
             if t.status is not None:
-                final = jax.tree_util.tree_map(lambda a, j=j: a[j], _fetch(state))
-                m = members[j]
-                wall = _time.perf_counter() - t0 - (program.compile_time if compiles_here else 0.0)
-                yield j, t.result(m.tessellation, m.scene, m.params, final, infos[j], program.record_every,
-                                  wall, program.compile_time)
+                finals[j] = jax.tree_util.tree_map(lambda a, j=j: a[j], _fetch(state))
+                ended.append(j)
+        if batch.checkpoint is not None and (ended or _time.perf_counter() - saved_at >= BATCH_CHECKPOINT_SECONDS):
+            # Saved before the finished members are handed on: a stop after this point replays them.
+            save_batch_checkpoint(batch.checkpoint, batch.checkpoint.stem.removeprefix("batch-"), _fetch(state),
+                                  [t.chunks for t in trackers], finals,
+                                  spent + _time.perf_counter() - t0 - (program.compile_time if compiles_here else 0.0))
+            saved_at = _time.perf_counter()
+        for j in ended:
+            yield finish(j)
 
 
 def _to_global(tree, sharding):

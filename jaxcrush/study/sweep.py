@@ -8,6 +8,7 @@ import pathlib
 import jax
 
 from .config import expand, parse_config
+from ..run.checkpoint import remove_empty
 from ..run.ensemble import Member, simulate_ensemble
 from ..io.store import read_store, write_members
 from ..grain.tessellation import tessellate_cylinder
@@ -37,7 +38,9 @@ def run_sweep(cfg: dict, out, *, resume: bool = False, progress: bool = True, lo
     ``processes``: worker processes (``simulate_ensemble``); this process alone writes.
 
     An existing store is refused without ``resume``, and with ``resume`` when it was written
-    for another configuration. Ctrl-C stops the sweep; every finished member stays stored.
+    for another configuration. Ctrl-C stops the sweep; every finished member stays stored, and
+    the running batches' checkpoints stay in ``<out>.checkpoints`` (single-process runs), from
+    which ``resume`` continues them; the folder goes when the sweep ends.
     """
     out = pathlib.Path(out)
     specs = expand(cfg)
@@ -63,8 +66,10 @@ def run_sweep(cfg: dict, out, *, resume: bool = False, progress: bool = True, lo
             f"{result.status}")
 
     run = cfg["run"]
+    checkpoints = out.with_name(f"{out.name}.checkpoints") if jax.process_count() == 1 else None
     simulate_ensemble(members, batch_size=run["batch_size"], max_displacement=run["max_displacement"],
                       stop_after_peak=run["stop_after_peak"], record_interval=run["record_interval"],
                       records_per_chunk=run["records_per_chunk"], on_result=store, progress=progress,
-                      processes=processes)
+                      processes=processes, checkpoint_dir=checkpoints)
+    remove_empty(checkpoints)
     return [s.key for s in todo]
