@@ -20,8 +20,9 @@ the posed problem of the next step. From the optimised HLO of the step: the oper
 copies, scatters: one pass over memory each) and the bytes they write per iteration.
 ``--profile`` adds the five costliest operations of the body (XLA's own per-operation timings,
 ``jax.profiler``; the XLA program only: the kernel is one custom call); ``--rest`` the
-one-iteration step's time by stage (``rest_stages``: the bond forces' linearize and
-transpose, the kernel's input blocks and call, the rest). For the kernel, the
+one-iteration step's time by stage (``rest_stages``: the kernel's input blocks and call, the
+solve's own set-up, and the named scopes of ``dynamics.step``: drift, bonds, free velocities,
+contact geometry, dashpot rows, after the solve). For the kernel, the
 largest difference of its impulses from the XLA program's (same coefficients) on the posed
 problem, relative to the largest impulse; with float32 coefficients also the difference from the
 same kernel's solve with float64 coefficients. The step at the
@@ -131,14 +132,16 @@ def _profile(f, args, ops, iterations, points):
     return [(name, t / 3 / iterations / points) for name, t in total.most_common(5)]
 
 
-# The stages of a step's rest, by the JAX operation each XLA operation came from (its op_name):
-# the energy form's bond forces where a tree forms them by jax.linearize and its transpose
-# (before 2026-12-24's closed form: since, they count with the geometry), the kernel's input
-# blocks and its call (the solver's kernel branch), everything else (bond and contact geometry,
-# bond forces, dashpot rows, the bookkeeping after the solve; with the XLA program, its
-# iterations too).
+# The stages of a step's rest, by the JAX operation each XLA operation came from (its op_name,
+# the first key it holds): the energy form's bond forces where a tree forms them by
+# jax.linearize and its transpose (before 2026-12-24's closed form), the kernel's call and its
+# input blocks (the solver's kernel branch), then the named scopes of `dynamics.step` (trees
+# since 2026-12-25; in older ones everything but the first three counts as "after the solve").
 _STAGES = (("bond forces by jax.linearize (trees before the closed form)", "jvp("), ("kernel call", "ffi_call"),
-           ("kernel input blocks", "cond/branch"), ("geometry, rows, bookkeeping", ""))
+           ("kernel input blocks", "cond/branch"), ("solve: rows, set-up and velocities", "/solve/"),
+           ("drift", "/drift/"), ("bonds", "/bonds/"), ("free velocities", "/free_velocities/"),
+           ("contact geometry", "/contact_geometry/"), ("dashpot rows", "/dashpot_rows/"),
+           ("after the solve (drift, energies, records)", ""))
 
 
 def _stage(op_name):

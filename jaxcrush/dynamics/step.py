@@ -91,37 +91,44 @@ def pose(scene, model, params, state: State) -> Posed:
     theta = scene.theta
     v, w = state.velocity, state.angular_velocity
 
-    disp_m, rot_m = _drift(state.displacement, state.rotation, v, w, (1.0 - theta) * dt)
-    # Materialised once: XLA would otherwise fuse the drift (its cos and sin) into every
-    # per-component gather of it and recompute it per bond and face point (measurably slower
-    # in forward mode, benchmarks/RESULTS.md, "Component tuples").
-    disp_m, rot_m = jax.lax.optimization_barrier((disp_m, rot_m))
+    # The named scopes mark the stages of a step in the compiled program's operation names
+    # (benchmarks/solver_cost.py --rest times them).
+    with jax.named_scope("drift"):
+        disp_m, rot_m = _drift(state.displacement, state.rotation, v, w, (1.0 - theta) * dt)
+        # Materialised once: XLA would otherwise fuse the drift (its cos and sin) into every
+        # per-component gather of it and recompute it per bond and face point (measurably slower
+        # in forward mode, benchmarks/RESULTS.md, "Component tuples").
+        disp_m, rot_m = jax.lax.optimization_barrier((disp_m, rot_m))
     time_m = (state.step + (1.0 - theta)) * dt
 
-    geometry = bond_geometry(model, disp_m, rot_m)
-    force, torque, intact, broken_now, mode, damping_power, released, damage = bond_update(
-        model, params, scene, state, geometry, rot_m, v, w
-    )
-    inertia = world_tensor(rot_m, model.inertia)
-    inv_inertia = world_tensor(rot_m, model.inv_inertia)
-    gyro = vec.join(vec.cross(w, vec.matvec(inertia, w)))
-    v_free = v + dt * force / model.mass[:, None]
-    if scene.gravity is not None:
-        v_free = v_free + dt * jnp.asarray(scene.gravity, v.dtype)
-    w_free = w + dt * vec.join(vec.matvec(inv_inertia, torque - gyro))
+    with jax.named_scope("bonds"):
+        geometry = bond_geometry(model, disp_m, rot_m)
+        force, torque, intact, broken_now, mode, damping_power, released, damage = bond_update(
+            model, params, scene, state, geometry, rot_m, v, w
+        )
+    with jax.named_scope("free_velocities"):
+        inertia = world_tensor(rot_m, model.inertia)
+        inv_inertia = world_tensor(rot_m, model.inv_inertia)
+        gyro = vec.join(vec.cross(w, vec.matvec(inertia, w)))
+        v_free = v + dt * force / model.mass[:, None]
+        if scene.gravity is not None:
+            v_free = v_free + dt * jnp.asarray(scene.gravity, v.dtype)
+        w_free = w + dt * vec.join(vec.matvec(inv_inertia, torque - gyro))
 
-    contacts = contact_geometry(model, params, scene, disp_m, rot_m, geometry[0], time_m, inv_inertia)
+    with jax.named_scope("contact_geometry"):
+        contacts = contact_geometry(model, params, scene, disp_m, rot_m, geometry[0], time_m, inv_inertia)
     start = (state.face_impulse, state.wall_impulse)
     if scene.bond_damping == "implicit":
-        eta, _ = bond_row_eta(model, params, scene)
-        if scene.bond_breakage == "smooth":
-            eta = eta * (1.0 - damage)[:, None]
-        arm = tuple(vec.add(model.bond_arm[:, s], geometry[2][s]) for s in (0, 1))
-        seed = None
-        if scene.bond_forces == "energy":
-            seed = seed_vector(model, geometry[3])
-        contacts = contacts.replace(dashpots=dashpot_rows(model, scene, geometry[0], arm, eta, intact, inv_inertia,
-                                                          seed))
+        with jax.named_scope("dashpot_rows"):
+            eta, _ = bond_row_eta(model, params, scene)
+            if scene.bond_breakage == "smooth":
+                eta = eta * (1.0 - damage)[:, None]
+            arm = tuple(vec.add(model.bond_arm[:, s], geometry[2][s]) for s in (0, 1))
+            seed = None
+            if scene.bond_forces == "energy":
+                seed = seed_vector(model, geometry[3])
+            contacts = contacts.replace(dashpots=dashpot_rows(model, scene, geometry[0], arm, eta, intact,
+                                                              inv_inertia, seed))
         start = start + (state.bond_impulse,)
     if not scene.solver.warm_start:
         start = tuple(jnp.zeros_like(s) for s in start)
@@ -140,9 +147,10 @@ def step(scene, model, params, state: State, remat: bool = False):
     posed = pose(scene, model, params, state)
     contacts, disp_m, rot_m = posed.contacts, posed.disp_m, posed.rot_m
     force, torque, intact, damage = posed.force, posed.torque, posed.intact, posed.damage
-    impulses, v_new, w_new, iters, res = solve_contacts(
-        model, contacts, params, scene, posed.v_free, posed.w_free, posed.inv_inertia, posed.start, dt, remat
-    )
+    with jax.named_scope("solve"):
+        impulses, v_new, w_new, iters, res = solve_contacts(
+            model, contacts, params, scene, posed.v_free, posed.w_free, posed.inv_inertia, posed.start, dt, remat
+        )
     pf, pw = impulses[:2]
 
     disp_new, rot_new = _drift(disp_m, rot_m, v_new, w_new, theta * dt)
