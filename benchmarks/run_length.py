@@ -9,6 +9,7 @@ study's cap and at the end of the longer run.
     PYTHONPATH=. python benchmarks/run_length.py --alpha 60 --cap 6e-3 --mu-walls 0
     PYTHONPATH=. python benchmarks/run_length.py --alpha 60 --cap 6e-3 --bond-damping explicit --max-iter 200
     PYTHONPATH=. python benchmarks/run_length.py --alpha 60 --cap 6e-3 --bond-forces points
+    PYTHONPATH=. python benchmarks/run_length.py --alpha 60 --cap 6e-3 --param velocity=5e-5 --param damping=0.3
 
 (``--zeta0``: the unshifted four-contact run's delta_crit for that seed, from the study's
 runs table). It also prints, at the study's cap and at the end, how many parts above 10 % of
@@ -56,6 +57,8 @@ def main():
                     help="Scene.bond_forces (default: the case's)")
     ap.add_argument("--mu-walls", type=float, default=None,
                     help="the walls' friction coefficient (default: the case's, Params.for_case)")
+    ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                    help="a scalar Params field set for this run (repeatable), e.g. velocity=5e-5")
     ap.add_argument("--picture", default=None, help="PNG path: the run drawn as a study scene picture")
     args = ap.parse_args()
     describe_machine()
@@ -75,14 +78,18 @@ def main():
     if args.max_iter is not None:
         scene = scene.replace(solver=jc.default_solver(args.case, scene.bond_damping, max_iter=args.max_iter))
     t0 = time.perf_counter()
-    params = jc.Params.for_case(args.case, **({} if args.mu_walls is None else {"mu_walls": args.mu_walls}))
+    changes = {} if args.mu_walls is None else {"mu_walls": args.mu_walls}
+    for item in args.param:
+        name, _, value = item.partition("=")
+        changes[name] = float(value)
+    params = jc.Params.for_case(args.case, **changes)
     res = jc.simulate(tess, scene, params, stop_after_peak=0.05, max_displacement=args.cap, progress=False)
     s = summarise(tess, res, args.scene, args.case, alpha, args.seed, shift)
     pattern_alpha = None if (args.scene == "alpha" and alpha == 0) else alpha
     at_cap = int(np.searchsorted(res.top_displacement, args.study_cap))
     study_end = broken_before(res.bond_break_step, (at_cap + 1) * res.record_every)
     print(f"{args.scene} alpha {math.degrees(alpha):g} deg shift {shift:g} seed {args.seed} mu_walls "
-          f"{params.mu_walls:g}, {scene.bond_forces} bond forces, {scene.bond_damping} dashpots, {scene.solver.method} {scene.solver.max_iter} "
+          f"{params.mu_walls:g}{''.join(f', {p}' for p in args.param)}, {scene.bond_forces} bond forces, {scene.bond_damping} dashpots, {scene.solver.method} {scene.solver.max_iter} "
           f"relaxation {scene.solver.relaxation:g}: {res.status} at "
           f"{res.top_displacement[-1]:.4g} d after {res.steps} steps ({time.perf_counter() - t0:.0f} s); Fmax "
           f"{s.fmax:.4g}, delta_crit {s.delta_crit:.4g}; percolation {s.percolation:.4g} d "

@@ -240,7 +240,7 @@ def _cmd_info(args) -> int:
 
 def _cmd_reproduce(args) -> int:
     from .study.report import write_report
-    from .run.checkpoint import remove_empty
+    from .run.checkpoint import remove_checkpoints
     from .study.study import PAPER_ALPHAS, PARTIAL_STUDY, Study, run_study, study_solvers
 
     if args.study is not None:
@@ -307,7 +307,7 @@ def _cmd_reproduce(args) -> int:
     study = study.replace_runs(study.runs, wall_time=spent + study.wall_time, command="; ".join(commands))
     path = write_report(study, args.out)
     partial.unlink(missing_ok=True)
-    remove_empty(checkpoints)
+    remove_checkpoints(checkpoints)
     print(f"wrote {path} and the figures in {args.out} ({study.wall_time:.0f} s)")
     return 0
 

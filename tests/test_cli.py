@@ -80,12 +80,17 @@ def test_sweep_interrupted_then_resumed(tmp_path):
     with pytest.raises(KeyboardInterrupt):
         run_sweep(cfg, out, progress=False, log=stop_after_first)
     assert read_store(out, members=False)[1] == ["m00000"]
+    # Stored just before the stop: its batch's checkpoint stays, stale (the resumed sweep's
+    # batches leave it out), and goes with the folder once the sweep has run every member.
+    checkpoints = tmp_path / "s.h5.checkpoints"
+    assert len(list(checkpoints.iterdir())) == 1
     with pytest.raises(ValueError, match="exists; pass --resume"):
         run_sweep(cfg, out, progress=False, log=lambda _: None)
     other = parse_config({**SMALL, "grain": {"cells": 25, "seed": [0, 1]}})
     with pytest.raises(ValueError, match="another configuration"):
         run_sweep(other, out, resume=True, progress=False, log=lambda _: None)
     assert run_sweep(cfg, out, resume=True, progress=False, log=lambda _: None) == ["m00001", "m00002", "m00003"]
+    assert not checkpoints.exists()
     attrs, members = read_store(out)
     assert attrs["config"] == json.loads(json.dumps(cfg)) and len(members) == 4
     assert members["m00003"].label == {"cells": 24, "alpha_deg": 30.0, "seed": 1}

@@ -15,6 +15,7 @@ import dataclasses
 import hashlib
 import json
 import pathlib
+import shutil
 
 import jax.numpy as jnp
 import numpy as np
@@ -22,7 +23,7 @@ import numpy as np
 from ..io.serialise import atomic_write, params_to_dict, scene_to_dict
 
 __all__ = ["fingerprint", "batch_fingerprint", "save_checkpoint", "load_checkpoint", "save_batch_checkpoint",
-           "load_batch_checkpoint", "beside", "remove_empty", "BATCH_CHECKPOINT_SECONDS"]
+           "load_batch_checkpoint", "beside", "remove_checkpoints", "BATCH_CHECKPOINT_SECONDS"]
 
 _FORMAT = "jaxcrush-checkpoint"
 _BATCH_FORMAT = "jaxcrush-batch-checkpoint"
@@ -56,10 +57,14 @@ def beside(path, name: str) -> pathlib.Path:
     return path.with_name(f"{path.stem}.{name}{path.suffix}")
 
 
-def remove_empty(folder) -> None:
-    """Remove a checkpoint folder once it holds no file (None or a missing folder: nothing)."""
-    if folder is not None and pathlib.Path(folder).is_dir() and not any(pathlib.Path(folder).iterdir()):
-        pathlib.Path(folder).rmdir()
+def remove_checkpoints(folder) -> None:
+    """Remove the checkpoint folder of a finished sweep or study with what it still holds (None
+    or a missing folder: nothing). A batch removes its own file once its members are handed on,
+    but a member handed on and stored just before an interruption leaves its batch's file
+    behind, which the resumed run (a batch without that member: another fingerprint) never
+    reads."""
+    if folder is not None and pathlib.Path(folder).is_dir():
+        shutil.rmtree(folder)
 
 
 def save_checkpoint(path, key: str, state, chunks: list[dict]) -> None:

@@ -8,7 +8,7 @@ import pathlib
 import jax
 
 from .config import expand, parse_config
-from ..run.checkpoint import remove_empty
+from ..run.checkpoint import remove_checkpoints
 from ..run.ensemble import Member, simulate_ensemble
 from ..io.store import read_store, write_members
 from ..grain.tessellation import tessellate_cylinder
@@ -40,7 +40,7 @@ def run_sweep(cfg: dict, out, *, resume: bool = False, progress: bool = True, lo
     An existing store is refused without ``resume``, and with ``resume`` when it was written
     for another configuration. Ctrl-C stops the sweep; every finished member stays stored, and
     the running batches' checkpoints stay in ``<out>.checkpoints`` (single-process runs), from
-    which ``resume`` continues them; the folder goes when the sweep ends.
+    which ``resume`` continues them; the folder goes when the sweep has run every member.
     """
     out = pathlib.Path(out)
     specs = expand(cfg)
@@ -71,5 +71,5 @@ def run_sweep(cfg: dict, out, *, resume: bool = False, progress: bool = True, lo
                       stop_after_peak=run["stop_after_peak"], record_interval=run["record_interval"],
                       records_per_chunk=run["records_per_chunk"], on_result=store, progress=progress,
                       processes=processes, checkpoint_dir=checkpoints)
-    remove_empty(checkpoints)
+    remove_checkpoints(checkpoints)
     return [s.key for s in todo]
