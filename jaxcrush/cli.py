@@ -105,8 +105,8 @@ def _cmd_sweep(args) -> int:
     try:
         run_sweep(cfg, args.out, resume=args.resume, progress=not args.quiet, processes=processes)
     except KeyboardInterrupt:
-        print(f"interrupted: the finished members are in {args.out}; rerun with --resume for the rest",
-              file=sys.stderr)
+        print(f"interrupted: the finished members are in {args.out}, the running batches' checkpoints (single-process "
+              f"runs) in {args.out}.checkpoints; rerun with --resume for the rest", file=sys.stderr)
         return 130
     print(f"wrote {args.out}")
     return 0
@@ -301,8 +301,8 @@ def _cmd_reproduce(args) -> int:
                           previous=kept.copy(),
                           on_summary=keep)
     except KeyboardInterrupt:
-        print(f"interrupted: the {len(kept)} finished runs are in {partial}; rerun the same command with --resume "
-              "for the rest", file=sys.stderr)
+        print(f"interrupted: the {len(kept)} finished runs are in {partial}, the running ones' checkpoints in "
+              f"{checkpoints}; rerun the same command with --resume for the rest", file=sys.stderr)
         return 130
     study = study.replace_runs(study.runs, wall_time=spent + study.wall_time, command="; ".join(commands))
     path = write_report(study, args.out)
