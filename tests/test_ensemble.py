@@ -244,3 +244,14 @@ def test_members_finished_before_a_stop_are_handed_on_from_the_checkpoint(tmp_pa
         jc.simulate_ensemble(ms, batch_size=2, checkpoint_dir=tmp_path, on_result=lost, **CONTROL)
     alone = jc.simulate_ensemble(ms[:1], batch_size=1, checkpoint_dir=tmp_path, **CONTROL)
     assert chunks["n"] > 0 and alone[0].steps == whole[0].steps and len(list(tmp_path.iterdir())) == 1
+
+
+def test_a_bad_checkpoint_folder_is_refused_before_any_run(tmp_path):
+    ms = members(1)
+    with pytest.raises(ValueError, match="checkpoint_dir must be None or a folder path, got 3"):
+        jc.simulate_ensemble(ms, checkpoint_dir=3, **CONTROL)
+    afile = tmp_path / "f.h5"
+    afile.write_bytes(b"x")
+    with pytest.raises(ValueError, match="checkpoint_dir must be a folder .* got the file"):
+        jc.simulate_ensemble(ms, checkpoint_dir=afile, **CONTROL)
+    assert afile.read_bytes() == b"x"

@@ -118,6 +118,10 @@ def simulate_ensemble(members: Sequence[Member], *, batch_size: int | None = Non
     check_dt_safety(dt_safety)
     check_dt(dt)
     _check_processes(processes, devices)
+    if not (checkpoint_dir is None or isinstance(checkpoint_dir, (str, os.PathLike))):
+        raise ValueError(f"checkpoint_dir must be None or a folder path, got {checkpoint_dir!r}")
+    if checkpoint_dir is not None and pathlib.Path(checkpoint_dir).exists() and not pathlib.Path(checkpoint_dir).is_dir():
+        raise ValueError(f"checkpoint_dir must be a folder (or not exist yet), got the file {str(checkpoint_dir)!r}")
     if checkpoint_dir is not None and jax.process_count() > 1:
         raise ValueError(f"checkpoint_dir must be None in a jax.distributed run ({jax.process_count()} processes "
                          f"would share its files), got {checkpoint_dir!r}")
