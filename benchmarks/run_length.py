@@ -10,12 +10,17 @@ study's cap and at the end of the longer run.
     PYTHONPATH=. python benchmarks/run_length.py --alpha 60 --cap 6e-3 --bond-damping explicit --max-iter 200
     PYTHONPATH=. python benchmarks/run_length.py --alpha 60 --cap 6e-3 --bond-forces points
     PYTHONPATH=. python benchmarks/run_length.py --alpha 60 --cap 6e-3 --param velocity=5e-5 --param damping=0.3
+    PYTHONPATH=. python benchmarks/run_length.py --alpha 60 --cap 6e-3 --strong-contacts 10
 
 (``--zeta0``: the unshifted four-contact run's delta_crit for that seed, from the study's
 runs table). It also prints, at the study's cap and at the end, how many parts above 10 % of
 the mass the grain has if ligaments of up to each of several fractions of the section d x h
 count as cut (the study's rule cuts at ``fragments.LIGAMENT``): how strongly the pieces are
 still joined; ``--picture`` draws the run as the study's scene pictures do.
+``--strong-contacts F`` makes the bonds (normal and tangential strength) within
+``--strong-radius`` of every wall's contact line F times stronger (``near_walls``), as
+``contact_crush.py`` does for the diametral test: whether the crushing under the contacts sets
+the pace after the peak.
 """
 
 from __future__ import annotations
@@ -36,6 +41,13 @@ from jaxcrush.study.pictures import draw_scene  # noqa: E402
 from jaxcrush.study.study import summarise  # noqa: E402
 
 from _machine import describe_machine  # noqa: E402
+
+
+def near_walls(scene, xy: np.ndarray, radius: float) -> np.ndarray:
+    """``[n]`` bool: points ``xy [n, 2]`` of the cross-section (d = 1, centred) within
+    ``radius`` of a wall's contact line with the undeformed grain, -d/2 times its normal."""
+    lines = np.array([[-0.5 * w.normal[0], -0.5 * w.normal[1]] for w in scene.walls])
+    return (np.hypot(*(xy[:, None, :] - lines[None]).transpose(2, 0, 1)) < radius).any(axis=1)
 
 
 def main():
@@ -59,6 +71,9 @@ def main():
                     help="the walls' friction coefficient (default: the case's, Params.for_case)")
     ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                     help="a scalar Params field set for this run (repeatable), e.g. velocity=5e-5")
+    ap.add_argument("--strong-contacts", type=float, default=None, metavar="F",
+                    help="the bonds near the walls' contact lines F times stronger")
+    ap.add_argument("--strong-radius", type=float, default=0.1, help="that zone about each contact line (d)")
     ap.add_argument("--picture", default=None, help="PNG path: the run drawn as a study scene picture")
     args = ap.parse_args()
     describe_machine()
@@ -83,13 +98,20 @@ def main():
         name, _, value = item.partition("=")
         changes[name] = float(value)
     params = jc.Params.for_case(args.case, **changes)
+    strong = ""
+    if args.strong_contacts is not None:
+        zone = near_walls(scene, tess.face_centroid[:, :2], args.strong_radius)
+        strength = np.where(zone, args.strong_contacts * params.sigma_n, params.sigma_n)
+        params = params.replace(sigma_n=strength, sigma_t=np.where(zone, args.strong_contacts * params.sigma_t,
+                                                                   params.sigma_t))
+        strong = f", bonds within {args.strong_radius:g} d of the contacts x{args.strong_contacts:g} ({int(zone.sum())})"
     res = jc.simulate(tess, scene, params, stop_after_peak=0.05, max_displacement=args.cap, progress=False)
     s = summarise(tess, res, args.scene, args.case, alpha, args.seed, shift)
     pattern_alpha = None if (args.scene == "alpha" and alpha == 0) else alpha
     at_cap = int(np.searchsorted(res.top_displacement, args.study_cap))
     study_end = broken_before(res.bond_break_step, (at_cap + 1) * res.record_every)
     print(f"{args.scene} alpha {math.degrees(alpha):g} deg shift {shift:g} seed {args.seed} mu_walls "
-          f"{params.mu_walls:g}{''.join(f', {p}' for p in args.param)}, {scene.bond_forces} bond forces, {scene.bond_damping} dashpots, {scene.solver.method} {scene.solver.max_iter} "
+          f"{params.mu_walls:g}{''.join(f', {p}' for p in args.param)}{strong}, {scene.bond_forces} bond forces, {scene.bond_damping} dashpots, {scene.solver.method} {scene.solver.max_iter} "
           f"relaxation {scene.solver.relaxation:g}: {res.status} at "
           f"{res.top_displacement[-1]:.4g} d after {res.steps} steps ({time.perf_counter() - t0:.0f} s); Fmax "
           f"{s.fmax:.4g}, delta_crit {s.delta_crit:.4g}; percolation {s.percolation:.4g} d "
