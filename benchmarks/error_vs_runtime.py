@@ -139,6 +139,9 @@ VARIANTS = {
     "implicit dashpots K=50 jacobi": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=50, method="jacobi")}, {}),
     "implicit dashpots K=50 global restart": ({"bond_damping": "implicit",
                                                "solver": jc.Solver(max_iter=50, restart="global")}, {}),
+    # The stiffest cells made heavier for an s times longer step (Scene.mass_scaling; RESULTS.md,
+    # "Mass scaling"), on the case's defaults.
+    **{f"default mass scaling {s:g}": ({"bond_damping": None, "mass_scaling": s}, {}) for s in (1.5, 2, 3)},
     "float32": ({"dtype": "float32"}, {}),
     "implicit dashpots K=500 float32": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=500),
                                          "dtype": "float32"}, {}),

@@ -10,7 +10,7 @@ _jax.config.update("jax_enable_x64", True)
 
 from ._params import Params
 from ._result import Result, RunControl
-from ._scene import Scene, Solver, Wall, default_bond_damping, default_bond_forces, default_solver
+from ._scene import MASS_SCALING_MAX, Scene, Solver, Wall, default_bond_damping, default_bond_forces, default_solver
 from ._version import __version__
 from .dynamics.state import State
 from .dynamics.step import StepInfo
@@ -39,6 +39,7 @@ __all__ = [
     "fragments",
     "init",
     "LIGAMENT",
+    "MASS_SCALING_MAX",
     "parts",
     "percolation",
     "Params",

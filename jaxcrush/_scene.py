@@ -9,11 +9,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 import warnings
 
 from ._checks import check_integer, check_real
 
-__all__ = ["Wall", "Solver", "Scene", "default_bond_forces", "default_bond_damping", "default_solver", "DEFAULT_SOLVERS"]
+__all__ = ["Wall", "Solver", "Scene", "default_bond_forces", "default_bond_damping", "default_solver", "DEFAULT_SOLVERS",
+           "MASS_SCALING_MAX"]
 
 _CASES = ("A", "B")
 # Nesterov's iteration on a quadratic stays stable for any momentum while the step times the
@@ -32,6 +34,9 @@ _BOND_FORCES = ("energy", "points")
 _CONTACT_LAWS = ("gap", "velocity")
 _BOND_DAMPING = ("explicit", "implicit")
 _BOND_SPRINGS = ("explicit", "implicit")
+# Scene.mass_scaling's largest gain: beyond it most cells would be scaled, the grain's inertia
+# no longer a few cells' (benchmarks/RESULTS.md, "Mass scaling").
+MASS_SCALING_MAX = 4.0
 _BREAKAGE = ("brittle", "smooth")
 
 
@@ -261,6 +266,15 @@ class Scene:
             times the face's bond normal stiffness k_n = k_n* S / l0; solved implicitly in the
             same solve (a compliance term on each row), so dt is not reduced; kappa -> infinity
             recovers the rigid model. Wall contacts stay rigid. Needs the gap law.
+        mass_scaling: 1 (default): the cells' masses as the tessellation gives them. A number
+            s in (1, ``MASS_SCALING_MAX``]: the cells whose own bond frequency is highest are
+            made heavier (mass and inertia, about the same centroid) until the explicit
+            stability limit, and so the default step, is at least s times the faithful one
+            (``model.mass_scaling``; at N = 500 a step twice as long scales about a fifth of the
+            cells and adds a few per cent to the grain's mass: the result's ``dt_info``
+            says how many and how much). Fewer steps for the same loading, at the cost of the
+            added inertia; a deviation for speed (how far Fmax and delta_crit move:
+            benchmarks/RESULTS.md, "Mass scaling").
         solver: contact-solver settings; default ``default_solver(case, bond_damping, bond_springs)``: APGD
             with the settings of ``DEFAULT_SOLVERS`` (case B's frictional network
             needs several times case A's; benchmarks/RESULTS.md, "Error against run time").
@@ -285,6 +299,7 @@ class Scene:
     contact_law: str = "gap"
     contact_correction: float = 0.2
     contact_stiffness: float | None = None
+    mass_scaling: float = 1.0
     solver: Solver | None = None
     gravity: tuple[float, float, float] | None = None
     dtype: str = "float64"
@@ -326,6 +341,11 @@ class Scene:
             raise ValueError(f"points_per_face must be one of {_POINTS} (0 = every vertex), got {self.points_per_face!r}")
         if not (math.isfinite(self.wall_window) and self.wall_window > 0):
             raise ValueError(f"wall_window must be a finite number > 0, got {self.wall_window!r}")
+        if not (isinstance(self.mass_scaling, numbers.Real) and not isinstance(self.mass_scaling, bool)
+                and 1.0 <= self.mass_scaling <= MASS_SCALING_MAX):
+            raise ValueError(f"mass_scaling must be a number in [1, {MASS_SCALING_MAX:g}] (1: the faithful masses), "
+                             f"got {self.mass_scaling!r}")
+        object.__setattr__(self, "mass_scaling", float(self.mass_scaling))
         if not (0.5 <= self.theta <= 1.0):
             raise ValueError(f"theta must lie in [0.5, 1], got {self.theta!r}")
         if not (0 < self.contact_correction <= 1):

@@ -147,3 +147,10 @@ def test_the_command_line_refuses_bad_values_before_any_work(tmp_path_factory, o
     assert code == 2, f"{command} {option} {value!r} gave exit {code}"
     assert any(name in err.getvalue() for name in names), err.getvalue()
     assert not out.exists()
+
+
+@settings(max_examples=200, deadline=None)
+@given(value=VALUES)
+def test_mass_scaling_accepts_exactly_the_valid_values(value):
+    _accepted_iff_valid(lambda: jc.Scene.diametral("A", mass_scaling=value), "mass_scaling", value,
+                        _real(value) and 1 <= value <= jc.MASS_SCALING_MAX)

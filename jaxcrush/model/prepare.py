@@ -16,6 +16,7 @@ from ..grain.tessellation import Tessellation
 from ..dynamics import kernel
 from ..dynamics.contacts import point_compliance
 from .build import build_model, to_device
+from .mass_scaling import scale_masses
 from .stability import jacobi_lambda_max, stability_limit
 
 __all__ = ["prepare", "prepare_host", "host_model", "choose_dt", "with_time_step", "cast_params",
@@ -76,13 +77,16 @@ def host_model(tessellation, scene, params=None):
     """Validate and build the host model, before a time step is chosen: ``(model, params,
     info)``, ``info`` with the largest step ``dt_limit``: the explicit stability limit, or with
     implicit springs ``IMPLICIT_SPRINGS_STEP`` times the springs' explicit limit (an accuracy
-    bound: no step is unstable there), with that explicit limit as ``dt_explicit``."""
+    bound: no step is unstable there), with that explicit limit as ``dt_explicit``; with
+    ``Scene.mass_scaling`` the limits of the scaled model (``mass_scaling.scale_masses``)."""
     check_inputs(tessellation, scene, params)
     params = Params.for_case(scene.case) if params is None else params
     params.check(scene)
     host = build_model(tessellation, scene)
     implicit = scene.bond_damping == "implicit"
     info = stability_limit(host, params, scene.bond_tangential, scene.bond_forces == "energy", implicit)
+    if scene.mass_scaling != 1.0:
+        host, info = scale_masses(host, params, scene, info)
     info["dt_explicit"] = info["dt_limit"]
     if scene.bond_springs == "implicit":
         info["dt_limit"] = IMPLICIT_SPRINGS_STEP * info["dt_explicit"]

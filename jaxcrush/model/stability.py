@@ -24,7 +24,7 @@ from scipy.sparse.linalg import LinearOperator, eigsh
 
 from ..grain import polygons as geo
 
-__all__ = ["stability_limit", "jacobi_lambda_max"]
+__all__ = ["stability_limit", "cell_frequencies", "jacobi_lambda_max"]
 
 
 def _mass_factor(model):
@@ -105,6 +105,23 @@ def stability_limit(model, params, tangential: bool, frame_terms: bool, implicit
     omega = np.sqrt(max(lam_k, 0.0))
     limit = 2.0 / omega if implicit_damping else 4.0 / (lam_c + np.sqrt(lam_c**2 + 4 * omega**2))
     return {"dt_limit": float(limit), "omega_max": float(omega), "damping_max": float(lam_c)}
+
+
+def cell_frequencies(model, params, tangential: bool, frame_terms: bool) -> np.ndarray:
+    """``[n]`` each cell's own bond frequency: the square root of the largest eigenvalue of its
+    6 x 6 diagonal block of ``M^-1/2 K M^-1/2`` (its bonds' stiffness with its neighbours held
+    fixed). The global ``omega_max`` of ``stability_limit`` is at least the largest of them."""
+    b, bond, comps = _bond_rows(model, tangential, frame_terms)
+    stiff, _ = _bond_coefficients(model, params, bond, comps)
+    n = model.mass.shape[0]
+    a = (b @ _mass_factor(model).T).tocoo()
+    # Each row touches two cells: its 6-vector on each, then the sum of k a a^T per cell.
+    key, where = np.unique(a.row.astype(np.int64) * n + a.col // 6, return_inverse=True)
+    vectors = np.zeros((len(key), 6))
+    vectors[where, a.col % 6] = a.data
+    blocks = np.zeros((n, 6, 6))
+    np.add.at(blocks, key % n, stiff[key // n, None, None] * vectors[:, :, None] * vectors[:, None, :])
+    return np.sqrt(np.maximum(np.linalg.eigvalsh(blocks)[:, -1], 0.0))
 
 
 def _contact_rows(model, face_friction: bool, wall_friction: bool):

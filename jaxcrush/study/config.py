@@ -18,7 +18,7 @@ all lists, in the order of the keys below (``seed`` varies fastest). ::
     case = "A"          # "A" or "B" (or ["A", "B"])
     dtype = "float64"
     # any other Scene field: bond_damping, bond_springs, bond_forces, points_per_face, contact_stiffness,
-    # theta, contact_law, contact_correction, wall_window; solver_max_iter, solver_method,
+    # theta, contact_law, contact_correction, wall_window, mass_scaling; solver_max_iter, solver_method,
     # solver_tol, solver_relaxation, solver_spectral_radius, solver_delay, solver_restart,
     # solver_kernel, solver_coefficients, solver_wall_multiplicity
 
@@ -46,7 +46,7 @@ __all__ = ["SCHEMA", "parse_config", "expand", "MemberSpec"]
 
 _NUMBER = (int, float)
 _SCENE_FIELDS = ("bond_damping", "bond_springs", "bond_breakage", "bond_forces", "points_per_face", "contact_stiffness", "theta",
-                 "contact_law", "contact_correction", "wall_window")
+                 "contact_law", "contact_correction", "wall_window", "mass_scaling")
 _SOLVER_FIELDS = ("max_iter", "method", "tol", "relaxation", "spectral_radius", "delay", "restart", "kernel",
                   "coefficients", "wall_multiplicity")
 
