@@ -270,10 +270,10 @@ class Scene:
             s in (1, ``MASS_SCALING_MAX``]: the cells whose own bond frequency is highest are
             made heavier (mass and inertia, about the same centroid) until the explicit
             stability limit, and so the default step, is at least s times the faithful one
-            (``model.mass_scaling``; at N = 500 a step twice as long scales about a fifth of the
-            cells and adds a few per cent to the grain's mass: the result's ``dt_info``
-            says how many and how much). Fewer steps for the same loading, at the cost of the
-            added inertia; a deviation for speed (how far Fmax and delta_crit move:
+            (``model.mass_scaling``; ``model.prepare.host_model``'s info says how many cells and
+            how much mass, and the result's ``dt`` and ``dt_limit`` are the scaled model's).
+            Fewer steps for the same loading, at the cost of the added inertia; a deviation
+            for speed (how many cells, how much mass and how far Fmax and delta_crit move:
             benchmarks/RESULTS.md, "Mass scaling").
         solver: contact-solver settings; default ``default_solver(case, bond_damping, bond_springs)``: APGD
             with the settings of ``DEFAULT_SOLVERS`` (case B's frictional network

@@ -8,7 +8,7 @@ step of the whole grain: with ``mass_scaling = s`` every cell whose frequency (`
 cell_frequencies``) exceeds ``c omega_max / s`` takes the factor ``(omega_cell / (c omega_max /
 s))^2`` on its mass and inertia (its centroid, and so the bonds' and contacts' geometry, stay),
 with ``c`` lowered until the scaled model's stability limit is at least ``s`` times the
-faithful one. The loading is quasi-static, so the inertia added to a few cells changes the
+faithful one (to the 1e-3 of the limit's estimate). The loading is quasi-static, so the inertia added to a few cells changes the
 forces little where the grain is in equilibrium; during a crack's dynamic growth it does
 change them. A deviation for speed, off by default (``s = 1``); how far the results move:
 benchmarks/RESULTS.md, "Mass scaling".
@@ -25,6 +25,9 @@ __all__ = ["scale_masses"]
 # Rounds of lowering c: the first round meets the limit on most grains, and the limit falls
 # monotonically with c, so more rounds than this mean a defect, not a hard grain.
 _ROUNDS = 30
+# The limit is met to the precision of its estimate (``stability._largest_eigenvalue``'s
+# tolerance, 1e-4, with a margin), and each round lowers c by at least as much.
+_MET = 1e-3
 
 
 def with_masses(host, factor: np.ndarray):
@@ -38,7 +41,7 @@ def with_masses(host, factor: np.ndarray):
 
 def scale_masses(host, params, scene, info: dict):
     """``(host, info)`` with the stiffest cells' masses scaled so that the stability limit is
-    at least ``scene.mass_scaling`` times ``info``'s (``stability_limit`` of the faithful
+    at least ``scene.mass_scaling`` times ``info``'s (to the estimate's precision, 1e-3) (``stability_limit`` of the faithful
     ``host``); ``info`` then holds the scaled model's limit and ``mass_scaling``: the cells
     scaled, the mass added (a fraction of the grain's) and the largest factor, beside
     ``dt_limit_unscaled``."""
@@ -51,9 +54,9 @@ def scale_masses(host, params, scene, info: dict):
         factor = np.maximum(1.0, (frequency * gain / (level * info["omega_max"])) ** 2)
         scaled = with_masses(host, factor)
         limit = stability_limit(scaled, *terms)
-        if limit["dt_limit"] >= target:
+        if limit["dt_limit"] >= target * (1.0 - _MET):
             break
-        level *= limit["dt_limit"] / target
+        level *= limit["dt_limit"] / target * (1.0 - _MET)
     else:
         raise RuntimeError(f"mass scaling {gain:g} did not reach {target:.4g} (the stability limit "
                            f"{limit['dt_limit']:.4g} after {_ROUNDS} rounds)")
