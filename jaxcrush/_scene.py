@@ -15,7 +15,7 @@ import warnings
 from ._checks import check_integer, check_real
 
 __all__ = ["Wall", "Solver", "Scene", "default_bond_forces", "default_bond_damping", "default_solver", "DEFAULT_SOLVERS",
-           "MASS_SCALING_MAX"]
+           "MASS_SCALING_MAX", "check_mass_scaling"]
 
 _CASES = ("A", "B")
 # Nesterov's iteration on a quadratic stays stable for any momentum while the step times the
@@ -341,11 +341,7 @@ class Scene:
             raise ValueError(f"points_per_face must be one of {_POINTS} (0 = every vertex), got {self.points_per_face!r}")
         if not (math.isfinite(self.wall_window) and self.wall_window > 0):
             raise ValueError(f"wall_window must be a finite number > 0, got {self.wall_window!r}")
-        if not (isinstance(self.mass_scaling, numbers.Real) and not isinstance(self.mass_scaling, bool)
-                and 1.0 <= self.mass_scaling <= MASS_SCALING_MAX):
-            raise ValueError(f"mass_scaling must be a number in [1, {MASS_SCALING_MAX:g}] (1: the faithful masses), "
-                             f"got {self.mass_scaling!r}")
-        object.__setattr__(self, "mass_scaling", float(self.mass_scaling))
+        object.__setattr__(self, "mass_scaling", check_mass_scaling(self.mass_scaling))
         if not (0.5 <= self.theta <= 1.0):
             raise ValueError(f"theta must lie in [0.5, 1], got {self.theta!r}")
         if not (0 < self.contact_correction <= 1):
@@ -479,6 +475,15 @@ def default_bond_damping(case: str) -> str:
     paper's scheme, is the faithful alternative)."""
     _check_case(case)
     return _CASE_DAMPING[case]
+
+
+def check_mass_scaling(value) -> float:
+    """``value`` as a float if it is a valid ``Scene.mass_scaling`` (a number in [1,
+    ``MASS_SCALING_MAX``]), else a ValueError naming it and the range."""
+    if not (isinstance(value, numbers.Real) and not isinstance(value, bool) and 1.0 <= value <= MASS_SCALING_MAX):
+        raise ValueError(f"mass_scaling must be a number in [1, {MASS_SCALING_MAX:g}] (1: the faithful masses), "
+                         f"got {value!r}")
+    return float(value)
 
 
 def default_solver(case: str, bond_damping: str | None = None, bond_springs: str | None = None,

@@ -11,7 +11,7 @@ import time
 import numpy as np
 
 from ._result import RunControl
-from ._scene import Scene
+from ._scene import Scene, check_mass_scaling
 from ._version import __version__
 from .grain.fragments import fragments
 from .grain.tessellation import tessellate_cylinder
@@ -251,6 +251,7 @@ def _cmd_reproduce(args) -> int:
         print(f"wrote {path} and the figures in {args.out}")
         return 0
     RunControl(max_displacement=args.max_displacement)  # refuses a bad value before the partial study is read
+    check_mass_scaling(args.mass_scaling)
     alphas = PAPER_ALPHAS if args.alphas is None else tuple(np.radians(args.alphas))
     cases = tuple(dict.fromkeys(args.cases))
     sizes = tuple(args.sizes or ())
@@ -262,7 +263,7 @@ def _cmd_reproduce(args) -> int:
     checkpoints = pathlib.Path(args.out) / "checkpoints"
     planned = Study(cells=args.cells, replicates=args.replicates, alphas=alphas, sizes=sizes, runs=[], wall_time=0.0,
                     cases=cases, max_displacement=args.max_displacement, bond_damping=args.bond_damping,
-                    coefficients=args.coefficients,
+                    coefficients=args.coefficients, mass_scaling=args.mass_scaling,
                     solvers=study_solvers(cases, args.bond_damping, args.coefficients))
     before = None
     if partial.exists():
@@ -296,7 +297,8 @@ def _cmd_reproduce(args) -> int:
     try:
         study = run_study(args.cells, args.replicates, alphas=alphas, sizes=sizes, cases=cases,
                           batch_size=args.batch_size, max_displacement=args.max_displacement,
-                          bond_damping=args.bond_damping, coefficients=args.coefficients, solvers=planned.solvers,
+                          bond_damping=args.bond_damping, coefficients=args.coefficients,
+                          mass_scaling=args.mass_scaling, solvers=planned.solvers,
                           processes=_layout(args), checkpoint_dir=checkpoints,
                           previous=kept.copy(),
                           on_summary=keep)
@@ -387,6 +389,10 @@ def build_parser() -> argparse.ArgumentParser:
                      help="every run's Solver.coefficients: 'float32' rounds the contact rows' coefficients to "
                           "float32 for the solve, up to 2-2.7x faster steps from N ~ 2000 on a CPU core "
                           "(benchmarks/RESULTS.md)")
+    rep.add_argument("--mass-scaling", type=float, default=1.0,
+                     help="every run's Scene.mass_scaling: 2 makes the stiffest cells heavier for a twice "
+                          "longer step, half the steps (default 1: the faithful masses; benchmarks/RESULTS.md, "
+                          "\"Mass scaling\")")
     rep.add_argument("--out", default="reproduction", help="output directory")
     _add_layout_arguments(rep)
     rep.add_argument("--batch-size", type=int, default=None,

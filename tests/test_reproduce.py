@@ -103,6 +103,7 @@ def test_size_sweep_takes_the_study_N_from_the_alpha_sweep(study):
     (dict(cells=40, replicates=1, max_displacement=-1e-3), "max_displacement must be .*got -0.001"),
     (dict(cells=40, replicates=1, bond_damping="semi"), r"bond_damping must be None .* got 'semi'"),
     (dict(cells=40, replicates=1, coefficients="float16"), r"coefficients must be one of .* got 'float16'"),
+    (dict(cells=40, replicates=1, mass_scaling=0.5), r"mass_scaling must be a number in \[1, 4\] .* got 0.5"),
 ])
 def test_bad_study_arguments_are_refused(kwargs, match):
     with pytest.raises(ValueError, match=match):
@@ -369,6 +370,41 @@ def test_a_study_with_float32_coefficients_sets_them_in_every_scene(monkeypatch,
     assert main(["reproduce", "--cells", "20", "--replicates", "1", "--alphas", "0", "--cases", "B", "--out", str(out),
                  "--resume"]) == 2
     assert "'coefficients': 'float32'" in capsys.readouterr().err
+
+
+def test_a_study_with_mass_scaling_sets_it_in_every_scene(monkeypatch, tmp_path, capsys):
+    # Fast: the ensemble is replaced by one that records its members and runs nothing.
+    from jaxcrush.study import study as study_module
+
+    seen = []
+
+    def ensemble(members, on_result, **_):
+        seen.extend(members)
+        for i in range(len(members)):
+            on_result(i, types.SimpleNamespace(wall_time=0.0))
+
+    def summarise(tess, res, kind, case, alpha, rep, shift):
+        return types.SimpleNamespace(kind=kind, replicate=rep, fmax=1.0, delta_crit=1e-3, pattern="-")
+
+    monkeypatch.setattr(study_module, "simulate_ensemble", ensemble)
+    monkeypatch.setattr(study_module, "summarise", summarise)
+    study = run_study(20, 1, alphas=(0.0, 0.5), cases=("A", "B"), log=lambda *_: None, mass_scaling=2)
+    assert study.mass_scaling == 2.0 and len(seen) == 7
+    assert all(m.scene.mass_scaling == 2.0 for m in seen)
+    # It is part of the study's configuration, kept by save and load: a partial study with
+    # another scaling is not resumed, and a bad value is refused before the partial is read.
+    out = tmp_path / "rep"
+    out.mkdir()
+    Study(cells=20, replicates=1, alphas=(0.0,), sizes=(), runs=[], wall_time=1.0, cases=("B",),
+          mass_scaling=2.0).save(out / PARTIAL_STUDY)
+    assert Study.load(out / PARTIAL_STUDY).mass_scaling == 2.0
+    args = ["reproduce", "--cells", "20", "--replicates", "1", "--alphas", "0", "--cases", "B", "--out", str(out),
+            "--resume"]
+    assert main(args) == 2
+    assert "'mass_scaling': 2.0" in capsys.readouterr().err
+    assert main(args + ["--mass-scaling", "9"]) == 2
+    assert "mass_scaling must be a number in [1, 4]" in capsys.readouterr().err
+    assert sorted(p.name for p in out.iterdir()) == [PARTIAL_STUDY]
 
 
 @pytest.mark.slow

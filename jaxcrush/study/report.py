@@ -151,6 +151,8 @@ def write_report(study, out) -> pathlib.Path:
         + (f"{study.bond_damping} in every run" if study.bond_damping else "each case's default")
         + ("; the solve's row coefficients in float32 (`Solver.coefficients`)" if study.coefficients == "float32"
            else "")
+        + (f"; the stiffest cells' masses scaled for a {study.mass_scaling:g}x longer step (`Scene.mass_scaling`)"
+           if study.mass_scaling != 1.0 else "")
         + "".join(f"; case {case}: {v['method']} {v['max_iter']} iterations per step, relaxation {v['relaxation']:g}"
                   for case, v in (study.solvers or {}).items()) + ".",
         f"Command: `{study.command}`" if study.command else "", "",

@@ -24,6 +24,7 @@ import numpy as np
 
 from .._result import FIRST_PEAK_DROP, RunControl
 from .._scene import _BOND_DAMPING as BOND_DAMPING, _COEFFICIENTS as COEFFICIENTS, Scene, Solver, default_solver
+from .._scene import check_mass_scaling
 from ..grain.tessellation import tessellate_cylinder
 from ..run.ensemble import Member, simulate_ensemble
 from .analysis import broken_before, classify_pattern, damage_zone_width, percolation
@@ -87,6 +88,7 @@ class Study:
     max_displacement: float = RunControl.max_displacement  # every run's cap on the top displacement (d)
     bond_damping: str | None = None  # every run's Scene.bond_damping (None: each case's default)
     coefficients: str = "float64"  # every run's Solver.coefficients
+    mass_scaling: float = 1.0  # every run's Scene.mass_scaling (1: the faithful masses)
     # Per case, the solver settings its runs used (``study_solvers``); None: not recorded
     # (studies saved before 2026-12-24).
     solvers: dict | None = None
@@ -97,7 +99,7 @@ class Study:
         return dict(cells=self.cells, replicates=self.replicates, alphas=[float(a) for a in self.alphas],
                     sizes=[int(n) for n in self.sizes], cases=list(self.cases),
                     max_displacement=float(self.max_displacement), bond_damping=self.bond_damping,
-                    coefficients=self.coefficients, solvers=self.solvers)
+                    coefficients=self.coefficients, mass_scaling=float(self.mass_scaling), solvers=self.solvers)
 
     def replace_runs(self, runs, **changes) -> "Study":
         """A copy with ``runs`` (and any other field in ``changes``)."""
@@ -134,7 +136,8 @@ class Study:
     def save(self, path) -> None:
         """Write the study to ``path`` (.npz, no pickles), atomically; ``Study.load`` reads it."""
         meta = {k: getattr(self, k) for k in ("cells", "replicates", "alphas", "sizes", "wall_time", "command",
-                                               "cases", "max_displacement", "bond_damping", "coefficients", "solvers")}
+                                               "cases", "max_displacement", "bond_damping", "coefficients", "mass_scaling",
+                                               "solvers")}
         arrays = {"meta": np.array(json.dumps(meta))}
         for i, run in enumerate(self.runs):
             for field in dataclasses.fields(RunSummary):
@@ -167,7 +170,7 @@ class Study:
                    sizes=tuple(meta["sizes"]), runs=runs, wall_time=meta["wall_time"], command=meta["command"],
                    cases=tuple(cases), max_displacement=meta.get("max_displacement", RunControl.max_displacement),
                    bond_damping=meta.get("bond_damping"), coefficients=meta.get("coefficients", "float64"),
-                   solvers=meta.get("solvers"))
+                   mass_scaling=meta.get("mass_scaling", 1.0), solvers=meta.get("solvers"))
 
 
 def study_solvers(cases: Sequence[str], bond_damping: str | None, coefficients: str) -> dict:
@@ -275,15 +278,17 @@ def _scene_alpha(kind, alpha):
 def run_study(cells: int, replicates: int, alphas: Sequence[float] = PAPER_ALPHAS, sizes: Sequence[int] = (),
               four_alpha: float = math.pi / 4, cases: Sequence[str] = ("A", "B"), log: Callable[[str], None] = print,
               batch_size: int | None = None, max_displacement: float = RunControl.max_displacement,
-              bond_damping: str | None = None, coefficients: str = "float64", solvers: dict | None = None,
-              previous: Sequence[RunSummary] = (), on_summary: Callable[[RunSummary], None] | None = None, **run_control) -> Study:
+              bond_damping: str | None = None, coefficients: str = "float64", mass_scaling: float = 1.0,
+              solvers: dict | None = None, previous: Sequence[RunSummary] = (), on_summary: Callable[[RunSummary], None] | None = None, **run_control) -> Study:
     """Run the study; ``cases``: the alpha sweep's material cases; ``sizes`` adds the size
     sweep (alpha = 0, case A) at those N; ``max_displacement``: every run's cap on the top
     displacement (d; a run also stops once the force has fallen to 5 % of its peak);
     ``bond_damping``: every scene's ``Scene.bond_damping`` (None: each case's default, implicit
     in both; "explicit", the paper's scheme, takes ~8x the iteration-steps in case B: what it
     costs and how far it moves Fmax, benchmarks/RESULTS.md, "Case B: time step and iterations");
-    ``coefficients``: every scene's ``Solver.coefficients``; ``solvers``: per case, the solver
+    ``coefficients``: every scene's ``Solver.coefficients``; ``mass_scaling``: every scene's
+    ``Scene.mass_scaling`` (1: the faithful masses; 2 halves every run's steps: how far that
+    moves the results, benchmarks/RESULTS.md, "Mass scaling"); ``solvers``: per case, the solver
     settings its runs take (``study_solvers``'s form, e.g. those an interrupted study recorded,
     so that its resumed runs use its solvers after a default has changed); None:
     ``study_solvers(cases, bond_damping, coefficients)``, each case's default solver. The study
@@ -323,6 +328,7 @@ def run_study(cells: int, replicates: int, alphas: Sequence[float] = PAPER_ALPHA
                          f"got {bond_damping!r}")
     if coefficients not in COEFFICIENTS:
         raise ValueError(f"coefficients must be one of {COEFFICIENTS}, got {coefficients!r}")
+    mass_scaling = check_mass_scaling(mass_scaling)
 
     solvers = study_solvers(cases, bond_damping, coefficients) if solvers is None else _checked_solvers(
         solvers, cases, coefficients)
@@ -330,7 +336,7 @@ def run_study(cells: int, replicates: int, alphas: Sequence[float] = PAPER_ALPHA
     def settings(case):
         """The scene settings every run of ``case`` shares."""
         out = {} if bond_damping is None else {"bond_damping": bond_damping}
-        return dict(out, solver=Solver(**solvers[case]))
+        return dict(out, solver=Solver(**solvers[case]), mass_scaling=mass_scaling)
 
     # Run on until the force has all but vanished: the crack percolates after the peak.
     control = dict(progress=False, stop_after_peak=0.05, batch_size=batch_size, max_displacement=max_displacement,
@@ -382,5 +388,5 @@ def run_study(cells: int, replicates: int, alphas: Sequence[float] = PAPER_ALPHA
                   ("four", "A", four_alpha, rep, shift)) for rep in range(replicates) for shift in (1.0, 0.1)])
     return Study(cells=cells, replicates=replicates, alphas=alphas, sizes=tuple(sizes), runs=runs,
                  wall_time=time.perf_counter() - t0, cases=cases, max_displacement=max_displacement,
-                 bond_damping=bond_damping, coefficients=coefficients,
+                 bond_damping=bond_damping, coefficients=coefficients, mass_scaling=mass_scaling,
                  solvers=solvers)
