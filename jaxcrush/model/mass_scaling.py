@@ -1,8 +1,8 @@
 """Mass scaling (``Scene.mass_scaling``): the stiffest cells made heavier, for a longer step.
 
 The explicit step is bounded by the fastest bond modes, and those sit on a few small cells
-(docs/model.md section 6: at N = 2000 the top modes each live on one or two cells of a fifth to
-a third of the mean mass). Scaling up the mass and inertia of the cells whose own bond
+(docs/model.md section 6; the spread of the cells' own frequencies: benchmarks/RESULTS.md, "Mass
+scaling"). Scaling up the mass and inertia of the cells whose own bond
 frequency is highest, as Yade's density scaling does for quasi-static runs, lengthens the
 step of the whole grain: with ``mass_scaling = s`` every cell whose frequency (``stability.
 cell_frequencies``) exceeds ``c omega_max / s`` takes the factor ``(omega_cell / (c omega_max /
