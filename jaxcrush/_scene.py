@@ -34,8 +34,8 @@ _BOND_FORCES = ("energy", "points")
 _CONTACT_LAWS = ("gap", "velocity")
 _BOND_DAMPING = ("explicit", "implicit")
 _BOND_SPRINGS = ("explicit", "implicit")
-# Scene.mass_scaling's largest gain: beyond it most cells would be scaled, the grain's inertia
-# no longer a few cells' (benchmarks/RESULTS.md, "Mass scaling").
+# Scene.mass_scaling's largest gain: already at 3 most cells of a case-A grain are scaled
+# (benchmarks/RESULTS.md, "Mass scaling"); beyond 4 the grain's inertia would be mostly added.
 MASS_SCALING_MAX = 4.0
 _BREAKAGE = ("brittle", "smooth")
 
