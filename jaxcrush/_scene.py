@@ -274,7 +274,8 @@ class Scene:
             how much mass, and the result's ``dt`` and ``dt_limit`` are the scaled model's).
             Fewer steps for the same loading, at the cost of the added inertia; a deviation
             for speed (how many cells, how much mass and how far Fmax and delta_crit move:
-            benchmarks/RESULTS.md, "Mass scaling").
+            benchmarks/RESULTS.md, "Mass scaling"). The masses are chosen once on the host from
+            the run's parameters; derivatives (``fmax_and_grad``) hold them fixed.
         solver: contact-solver settings; default ``default_solver(case, bond_damping, bond_springs)``: APGD
             with the settings of ``DEFAULT_SOLVERS`` (case B's frictional network
             needs several times case A's; benchmarks/RESULTS.md, "Error against run time").
