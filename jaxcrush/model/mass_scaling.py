@@ -41,10 +41,10 @@ def with_masses(host, factor: np.ndarray):
 
 def scale_masses(host, params, scene, info: dict):
     """``(host, info)`` with the stiffest cells' masses scaled so that the stability limit is
-    at least ``scene.mass_scaling`` times ``info``'s (to the estimate's precision, 1e-3) (``stability_limit`` of the faithful
-    ``host``); ``info`` then holds the scaled model's limit and ``mass_scaling``: the cells
-    scaled, the mass added (a fraction of the grain's) and the largest factor, beside
-    ``dt_limit_unscaled``."""
+    at least ``scene.mass_scaling`` times ``info``'s (``stability_limit`` of the faithful
+    ``host``), to the estimate's precision (1e-3); ``info`` then holds the scaled model's limit
+    and ``mass_scaling``: the cells scaled, the mass added (a fraction of the grain's) and the
+    largest factor, beside ``dt_limit_unscaled``."""
     gain = float(scene.mass_scaling)
     terms = (params, scene.bond_tangential, scene.bond_forces == "energy", scene.bond_damping == "implicit")
     target = gain * info["dt_limit"]
