@@ -337,9 +337,10 @@ def test_resume_refuses_a_partial_study_of_other_bond_damping(tmp_path, capsys):
     assert sorted(p.name for p in out.iterdir()) == [PARTIAL_STUDY]
 
 
-def test_a_study_with_float32_coefficients_sets_them_in_every_scene(monkeypatch, tmp_path, capsys):
-    # Fast: the ensemble is replaced by one that records its members and runs nothing.
-    import jaxcrush as jc
+@pytest.fixture
+def recorded_members(monkeypatch):
+    """The members ``run_study`` hands to its ensemble, which is replaced by one that records
+    them and runs nothing (each run summarised by a stand-in): fast checks of the scenes."""
     from jaxcrush.study import study as study_module
 
     seen = []
@@ -354,6 +355,13 @@ def test_a_study_with_float32_coefficients_sets_them_in_every_scene(monkeypatch,
 
     monkeypatch.setattr(study_module, "simulate_ensemble", ensemble)
     monkeypatch.setattr(study_module, "summarise", summarise)
+    return seen
+
+
+def test_a_study_with_float32_coefficients_sets_them_in_every_scene(recorded_members, tmp_path, capsys):
+    import jaxcrush as jc
+
+    seen = recorded_members
     study = run_study(20, 1, alphas=(0.0, 0.5), cases=("A", "B"), log=lambda *_: None, coefficients="float32")
     assert study.coefficients == "float32"
     assert study.solvers == study_solvers(("A", "B"), None, "float32")
@@ -372,22 +380,8 @@ def test_a_study_with_float32_coefficients_sets_them_in_every_scene(monkeypatch,
     assert "'coefficients': 'float32'" in capsys.readouterr().err
 
 
-def test_a_study_with_mass_scaling_sets_it_in_every_scene(monkeypatch, tmp_path, capsys):
-    # Fast: the ensemble is replaced by one that records its members and runs nothing.
-    from jaxcrush.study import study as study_module
-
-    seen = []
-
-    def ensemble(members, on_result, **_):
-        seen.extend(members)
-        for i in range(len(members)):
-            on_result(i, types.SimpleNamespace(wall_time=0.0))
-
-    def summarise(tess, res, kind, case, alpha, rep, shift):
-        return types.SimpleNamespace(kind=kind, replicate=rep, fmax=1.0, delta_crit=1e-3, pattern="-")
-
-    monkeypatch.setattr(study_module, "simulate_ensemble", ensemble)
-    monkeypatch.setattr(study_module, "summarise", summarise)
+def test_a_study_with_mass_scaling_sets_it_in_every_scene(recorded_members, tmp_path, capsys):
+    seen = recorded_members
     study = run_study(20, 1, alphas=(0.0, 0.5), cases=("A", "B"), log=lambda *_: None, mass_scaling=2)
     assert study.mass_scaling == 2.0 and len(seen) == 7
     assert all(m.scene.mass_scaling == 2.0 for m in seen)
