@@ -11,6 +11,7 @@ study's cap and at the end of the longer run.
     PYTHONPATH=. python benchmarks/run_length.py --alpha 60 --cap 6e-3 --bond-forces points
     PYTHONPATH=. python benchmarks/run_length.py --alpha 60 --cap 6e-3 --param velocity=5e-5 --param damping=0.3
     PYTHONPATH=. python benchmarks/run_length.py --alpha 60 --cap 6e-3 --strong-contacts 10
+    PYTHONPATH=. python benchmarks/run_length.py --alpha 60 --cap 6e-3 --points-per-face 0
 
 (``--zeta0``: the unshifted four-contact run's delta_crit for that seed, from the study's
 runs table). It also prints, at the study's cap and at the end, how many parts above 10 % of
@@ -20,7 +21,8 @@ still joined; ``--picture`` draws the run as the study's scene pictures do.
 ``--strong-contacts F`` makes the bonds (normal and tangential strength) within
 ``--strong-radius`` of every wall's contact line F times stronger (``near_walls``), as
 ``contact_crush.py`` does for the diametral test: whether the crushing under the contacts sets
-the pace after the peak.
+the pace after the peak. ``--points-per-face K`` sets ``Scene.points_per_face`` (1, 3, 4 or 0,
+every vertex of the face): whether how the broken faces' contacts are sampled sets it.
 """
 
 from __future__ import annotations
@@ -74,6 +76,8 @@ def main():
     ap.add_argument("--strong-contacts", type=float, default=None, metavar="F",
                     help="the bonds near the walls' contact lines F times stronger")
     ap.add_argument("--strong-radius", type=float, default=0.1, help="that zone about each contact line (d)")
+    ap.add_argument("--points-per-face", type=int, default=None, metavar="K",
+                    help="Scene.points_per_face (0: every vertex; default: the scene's)")
     ap.add_argument("--picture", default=None, help="PNG path: the run drawn as a study scene picture")
     args = ap.parse_args()
     describe_machine()
@@ -90,6 +94,8 @@ def main():
         scene = scene.replace(bond_damping=args.bond_damping)  # the solver default follows
     if args.bond_forces is not None:
         scene = scene.replace(bond_forces=args.bond_forces)
+    if args.points_per_face is not None:
+        scene = scene.replace(points_per_face=args.points_per_face)
     if args.max_iter is not None:
         scene = scene.replace(solver=jc.default_solver(args.case, scene.bond_damping, max_iter=args.max_iter))
     t0 = time.perf_counter()
@@ -111,7 +117,7 @@ def main():
     at_cap = int(np.searchsorted(res.top_displacement, args.study_cap))
     study_end = broken_before(res.bond_break_step, (at_cap + 1) * res.record_every)
     print(f"{args.scene} alpha {math.degrees(alpha):g} deg shift {shift:g} seed {args.seed} mu_walls "
-          f"{params.mu_walls:g}{''.join(f', {p}' for p in args.param)}{strong}, {scene.bond_forces} bond forces, {scene.bond_damping} dashpots, {scene.solver.method} {scene.solver.max_iter} "
+          f"{params.mu_walls:g}{''.join(f', {p}' for p in args.param)}{strong}, {scene.bond_forces} bond forces, {scene.bond_damping} dashpots, {scene.points_per_face} points per face, {scene.solver.method} {scene.solver.max_iter} "
           f"relaxation {scene.solver.relaxation:g}: {res.status} at "
           f"{res.top_displacement[-1]:.4g} d after {res.steps} steps ({time.perf_counter() - t0:.0f} s); Fmax "
           f"{s.fmax:.4g}, delta_crit {s.delta_crit:.4g}; percolation {s.percolation:.4g} d "
