@@ -142,9 +142,13 @@ VARIANTS = {
     # The stiffest cells made heavier for an s times longer step (Scene.mass_scaling; RESULTS.md,
     # "Mass scaling"), on the case's defaults.
     **{f"default mass scaling {s:g}": ({"bond_damping": None, "mass_scaling": s}, {}) for s in (1.5, 2, 3)},
-    # Case B's default with float32 coefficients (the N = 2000 references above), mass-scaled.
+    # Each case's default with float32 coefficients (case B: the N = 2000 references above),
+    # mass-scaled.
     "implicit dashpots K=500 float32 coefficients mass scaling 2": (
         {"bond_damping": "implicit", "solver": jc.Solver(max_iter=500, coefficients="float32"), "mass_scaling": 2.0}, {}),
+    "implicit dashpots K=70 relaxation 1.3 closing walls f32 mass scaling 2": (
+        {"bond_damping": "implicit", "solver": jc.Solver(max_iter=70, relaxation=1.3, wall_multiplicity="closing",
+                                                         coefficients="float32"), "mass_scaling": 2.0}, {}),
     "float32": ({"dtype": "float32"}, {}),
     "implicit dashpots K=500 float32": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=500),
                                          "dtype": "float32"}, {}),
