@@ -76,7 +76,7 @@ def main():
     ap.add_argument("--strong-contacts", type=float, default=None, metavar="F",
                     help="the bonds near the walls' contact lines F times stronger")
     ap.add_argument("--strong-radius", type=float, default=0.1, help="that zone about each contact line (d)")
-    ap.add_argument("--points-per-face", type=int, default=None, metavar="K",
+    ap.add_argument("--points-per-face", type=int, default=None, choices=(0, 1, 3, 4), metavar="K",
                     help="Scene.points_per_face (0: every vertex; default: the scene's)")
     ap.add_argument("--picture", default=None, help="PNG path: the run drawn as a study scene picture")
     args = ap.parse_args()
