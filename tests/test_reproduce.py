@@ -455,3 +455,34 @@ def test_reanalysis_recomputes_the_crack_measures_from_the_break_records():
         assert a.pattern == b.pattern, run_key(b)
         np.testing.assert_array_equal([a.percolation, a.damage_width], [b.percolation, b.damage_width])
     assert again.runs[-1].pattern == "?"
+
+
+def test_claim_13_takes_the_three_contact_strength_at_the_four_contact_alpha():
+    # Fast: no run. The committed N = 500 study's runs relabelled: three-contact case-A runs at
+    # 40 and 50 deg (the paper's alphas, equally near the four contacts' 45 deg) with known
+    # Fmax, so the rule's value is a hand calculation.
+    committed = Study.load(pathlib.Path(__file__).parent.parent / "docs" / "reproduction" / "study.npz")
+    two = committed.select(kind="alpha", case="A", alpha=0.0)
+    four = committed.select(kind="four", shift=0.0)
+    three = committed.select(kind="alpha", case="A", alpha=committed.alphas[1])
+    assert math.isclose(four[0].alpha, math.radians(45))
+
+    def claim_13(fmax_by_alpha):
+        runs = [dataclasses.replace(r, alpha=math.radians(a), fmax=f)
+                for a, f in fmax_by_alpha.items() for r in three[:1]]
+        (evidence, verdict), = [(e, v) for n, _, e, v in evaluate_claims(committed.replace_runs(two + four + runs))
+                                if n == 13]
+        return evidence, verdict
+
+    f2, f4 = np.mean([r.fmax for r in two]), np.mean([r.fmax for r in four])
+    # Halfway: the mean of 40 and 50 deg, below the four contacts' although 50 deg alone is above.
+    evidence, verdict = claim_13({40: 0.9 * f4, 50: 1.05 * f4})
+    assert f2 < 0.975 * f4
+    assert f"(alpha 45 deg, interpolated between 40 and 50 deg) {0.975 * f4:.4g}" in evidence and verdict == "pass"
+    # A quarter of the way from 35 to 75 deg.
+    evidence, _ = claim_13({35: 2 * f2, 75: 6 * f2})
+    assert f"interpolated between 35 and 75 deg) {3 * f2:.4g}" in evidence, evidence
+    # An alpha run at 45 deg itself, and only one side run.
+    assert "(alpha 45 deg) " in claim_13({45: 1.5 * f2, 60: 9 * f2})[0]
+    evidence, verdict = claim_13({60: 2 * f4})
+    assert f"(alpha 60 deg, the nearest run) {2 * f4:.4g}" in evidence and verdict == "fail"

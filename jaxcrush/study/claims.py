@@ -229,25 +229,40 @@ def _four_shifted(study):
     return "; ".join(text), _verdict(ok)
 
 
+def _three_contacts_fmax_at(study, alpha):
+    """``(Fmax, which)``: case A's three-contact mean Fmax at ``alpha``, from that alpha's runs,
+    else interpolated linearly between the nearest alphas run on either side (at the paper's
+    alphas 45 deg lies halfway between 40 and 50: the nearest alone would be a tie), else the
+    nearest alpha's; ``which`` says which. ``(nan, "")`` without three-contact runs."""
+    alphas = sorted({r.alpha for r in study.runs if r.kind == "alpha" and r.case == "A" and r.alpha > 0})
+    mean = {a: _mean([r.fmax for r in study.select(kind="alpha", case="A", alpha=a)]) for a in alphas}
+    same = [a for a in alphas if math.isclose(a, alpha, abs_tol=1e-9)]
+    below, above = [a for a in alphas if a < alpha and not same], [a for a in alphas if a > alpha and not same]
+    if same:
+        return mean[same[0]], f"alpha {math.degrees(same[0]):.0f} deg"
+    if below and above:
+        lo, hi = below[-1], above[0]
+        w = (alpha - lo) / (hi - lo)
+        return ((1 - w) * mean[lo] + w * mean[hi],
+                f"alpha {math.degrees(alpha):.0f} deg, interpolated between {math.degrees(lo):.0f} and "
+                f"{math.degrees(hi):.0f} deg")
+    if alphas:
+        nearest = min(alphas, key=lambda a: abs(a - alpha))
+        return mean[nearest], f"alpha {math.degrees(nearest):.0f} deg, the nearest run"
+    return float("nan"), ""
+
+
 def _contacts_strength(study):
-    # Fmax(2 contacts) < Fmax(3 contacts at the 4-contact alpha, or the nearest alpha run) <
-    # Fmax(4 contacts), case A.
+    # Fmax(2 contacts) < Fmax(3 contacts at the 4-contact alpha) < Fmax(4 contacts), case A.
     four = study.select(kind="four", shift=0.0)
     two = study.select(kind="alpha", case="A", alpha=0.0)
     if not four or not two:
         return "needs alpha = 0 and 4-contact runs", "not run"
-    a4 = four[0].alpha
-    three_alphas = sorted({r.alpha for r in study.runs if r.kind == "alpha" and r.case == "A" and r.alpha > 0},
-                          key=lambda a: abs(a - a4))
     f2, f4 = _mean([r.fmax for r in two]), _mean([r.fmax for r in four])
-    if three_alphas:
-        f3 = _mean([r.fmax for r in study.select(kind="alpha", case="A", alpha=three_alphas[0])])
-        ok = f2 < f3 < f4
-        text = f"Fmax 2 contacts {f2:.4g}, 3 contacts (alpha {math.degrees(three_alphas[0]):.0f} deg) {f3:.4g}, 4 contacts {f4:.4g}"
-    else:
-        ok = f2 < f4
-        text = f"Fmax 2 contacts {f2:.4g}, 4 contacts {f4:.4g}"
-    return text, _verdict(ok)
+    f3, which = _three_contacts_fmax_at(study, four[0].alpha)
+    if which:
+        return f"Fmax 2 contacts {f2:.4g}, 3 contacts ({which}) {f3:.4g}, 4 contacts {f4:.4g}", _verdict(f2 < f3 < f4)
+    return f"Fmax 2 contacts {f2:.4g}, 4 contacts {f4:.4g}", _verdict(f2 < f4)
 
 
 # Each claim: (number, text, check, the runs it judges: a predicate, for the report's pictures).
