@@ -64,6 +64,9 @@ def test_reproduce_command_writes_report_and_figures(tmp_path, capsys):
     verdicts = {int(line.split("|")[1]): line.rsplit("**", 2)[1] for line in report.splitlines() if line.startswith("| ") and "| **" in line}
     # No size sweep asked, no case B run: claims 5 and 4 not run.
     assert verdicts[5] == verdicts[4] == "not run"
+    # A resumed study's wall time is its last part's; the runs' own times are summed beside it.
+    runs = Study.load(out / "study.npz").runs
+    assert len(runs) > 1 and f"their run times summing to {sum(r.wall_time for r in runs):.0f} s," in report
     for name in FIGURES:
         assert (out / name).stat().st_size > 1000
 

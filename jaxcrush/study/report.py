@@ -121,6 +121,15 @@ def _four(study, path_patterns, path_forces):
     _save(fig, path_forces)
 
 
+def _run_times(study) -> str:
+    """The runs' own times summed (per case), and the wall time of the call that wrote the study
+    (a resumed study's last part only)."""
+    cases = sorted({r.case for r in study.runs})
+    per_case = ", ".join(f"case {c} {sum(r.wall_time for r in study.runs if r.case == c):.0f} s" for c in cases)
+    return (f"their run times summing to {sum(r.wall_time for r in study.runs):.0f} s"
+            + (f" ({per_case})" if len(cases) > 1 else "") + f", the last call {study.wall_time:.0f} s of wall time")
+
+
 def write_report(study, out) -> pathlib.Path:
     """Write ``study.npz`` (``Study.save``: the report can be redrawn from it), the figures and
     ``report.md`` into ``out``; returns the report's path."""
@@ -146,8 +155,8 @@ def write_report(study, out) -> pathlib.Path:
         f"jaxcrush {__version__}; {study.cells} cells, {study.replicates} replicate(s), alpha sweep of case(s) "
         f"{' '.join(sorted({r.case for r in study.runs if r.kind == 'alpha'}))}, alphas "
         f"{np.round(np.degrees(study.alphas), 1).tolist()} deg, sizes {list(study.sizes)}; each run stops at 5 % "
-        f"of its peak force or at {study.max_displacement:g} d of top displacement; {len(study.runs)} runs in "
-        f"{study.wall_time:.0f} s; bond dashpots: "
+        f"of its peak force or at {study.max_displacement:g} d of top displacement; {len(study.runs)} runs, "
+        f"{_run_times(study)}; bond dashpots: "
         + (f"{study.bond_damping} in every run" if study.bond_damping else "each case's default")
         + ("; the solve's row coefficients in float32 (`Solver.coefficients`)" if study.coefficients == "float32"
            else "")
