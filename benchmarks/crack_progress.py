@@ -1,7 +1,7 @@
 """How far the crack has gone at multiples of delta_crit: the runs of a saved study, pictured and
 tabulated (claim 3: "percolation needs about twice the peak displacement").
 
-    python benchmarks/crack_progress.py --study docs/reproduction/N2000/study.partial.npz \
+    python benchmarks/crack_progress.py --study docs/reproduction/N2000/study.npz \
         --min-alpha 50 --multiples 1 1.5 2 3 --picture progress.png
 
 For every alpha run of case A (``--min-alpha`` and up, in deg) of the study: the percolation

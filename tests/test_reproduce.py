@@ -114,7 +114,8 @@ def test_bad_study_arguments_are_refused(kwargs, match):
 
 
 @pytest.mark.parametrize("folder, passes", [(".", 7), ("N1000", 7), ("N500_AB", 7),
-                                            pytest.param("sizes", 5, marks=pytest.mark.slow)])
+                                            pytest.param("sizes", 5, marks=pytest.mark.slow),
+                                            pytest.param("N2000", 7, marks=pytest.mark.slow)])
 def test_the_committed_study_redraws_its_committed_verdicts(tmp_path, folder, passes):
     # Fast: no run, the claims and the report from the saved studies of docs/reproduction/.
     committed = pathlib.Path(__file__).parent.parent / "docs" / "reproduction" / folder
