@@ -468,12 +468,11 @@ def test_claim_13_takes_the_three_contact_strength_at_the_four_contact_alpha():
     committed = Study.load(pathlib.Path(__file__).parent.parent / "docs" / "reproduction" / "study.npz")
     two = committed.select(kind="alpha", case="A", alpha=0.0)
     four = committed.select(kind="four", shift=0.0)
-    three = committed.select(kind="alpha", case="A", alpha=committed.alphas[1])
+    three = committed.select(kind="alpha", case="A", alpha=committed.alphas[1])[0]
     assert math.isclose(four[0].alpha, math.radians(45))
 
     def claim_13(fmax_by_alpha):
-        runs = [dataclasses.replace(r, alpha=math.radians(a), fmax=f)
-                for a, f in fmax_by_alpha.items() for r in three[:1]]
+        runs = [dataclasses.replace(three, alpha=math.radians(a), fmax=f) for a, f in fmax_by_alpha.items()]
         (evidence, verdict), = [(e, v) for n, _, e, v in evaluate_claims(committed.replace_runs(two + four + runs))
                                 if n == 13]
         return evidence, verdict

@@ -237,9 +237,9 @@ def _three_contacts_fmax_at(study, alpha):
     alphas = sorted({r.alpha for r in study.runs if r.kind == "alpha" and r.case == "A" and r.alpha > 0})
     mean = {a: _mean([r.fmax for r in study.select(kind="alpha", case="A", alpha=a)]) for a in alphas}
     same = [a for a in alphas if math.isclose(a, alpha, abs_tol=1e-9)]
-    below, above = [a for a in alphas if a < alpha and not same], [a for a in alphas if a > alpha and not same]
     if same:
         return mean[same[0]], f"alpha {math.degrees(same[0]):.0f} deg"
+    below, above = [a for a in alphas if a < alpha], [a for a in alphas if a > alpha]
     if below and above:
         lo, hi = below[-1], above[0]
         w = (alpha - lo) / (hi - lo)
