@@ -192,7 +192,7 @@ def _posed_solver(scene, model, params, k):
     return lambda c, vf, wf, ii, st: solve_contacts(model, c, params, sc, vf, wf, ii, st, model.dt)
 
 
-def measure(tess, case, dtype, method, kernel, coefficients, iterations, profile, rest=False):
+def measure(tess, case, dtype, method, kernel, coefficients, iterations, profile, rest=False, repeats=5):
     scene, model, params, state, points = loaded(tess, case, dtype, method, kernel, coefficients)
 
     def one_step(k):
@@ -205,7 +205,7 @@ def measure(tess, case, dtype, method, kernel, coefficients, iterations, profile
     # whole step. (Only the step's public pieces: this runs against older trees of the code.)
     k = scene.solver.max_iter
     long, one = one_step(k), one_step(1)
-    step_s, one_s = step_seconds(long, repeats=3), step_seconds(one)
+    step_s, one_s = step_seconds(long, repeats=3), step_seconds(one, repeats)
     per_step_iteration = (step_s - one_s) / (k - 1)
     ops = loop_body_ops(long.as_text()) if kernel == "xla" else []
     row = dict(n=tess.n_cells, case=case, dtype=dtype, method=method, kernel=kernel, coefficients=coefficients,
@@ -218,7 +218,7 @@ def measure(tess, case, dtype, method, kernel, coefficients, iterations, profile
     if profile and ops:
         row["costliest"] = _profile(lambda s: long(model, params, s), (state,), ops, k, points)
     if rest:
-        row["rest_ms"] = rest_stages(one, (model, params, state))
+        row["rest_ms"] = rest_stages(one, (model, params, state), repeats)
     if pose is not None:
         # The solve alone, on the posed problem of the next step.
         posed = jax.jit(pose, static_argnums=0)(scene, model, params, state)
@@ -242,6 +242,7 @@ def measure(tess, case, dtype, method, kernel, coefficients, iterations, profile
     # The rest of a step (bonds, contact geometry, bookkeeping): a one-iteration step less
     # one iteration.
     row["s_per_step"] = step_s
+    row["one_iteration_step_s"] = one_s
     row["iterations_per_step"] = k
     row["outside_solve"] = max(one_s - per_step_iteration, 0.0) / step_s
     return row
@@ -333,6 +334,8 @@ def main():
                     help="Solver.coefficients values to time")
     ap.add_argument("--iterations", type=int, default=100, help="K: the posed solve runs K + 1 iterations")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--repeats", type=int, default=5,
+                    help="calls of the one-iteration step (and of --rest's profile) whose median is taken")
     ap.add_argument("--profile", action="store_true", help="the five costliest loop-body operations")
     ap.add_argument("--rest", action="store_true",
                     help="the one-iteration step's time by stage (XLA's per-operation events, _STAGES)")
@@ -352,7 +355,7 @@ def main():
     _table(args, ["ms per iteration", "ns per point and iteration (in a step / the solve alone)",
                   "loop-body ops (fusions, copies)", "bytes written per point and iteration",
                   "s per step (iterations)", "outside the solve", "difference from the XLA impulses"],
-           lambda t, c, d, m, k, f, _: measure(t, c, d, m, k, f, args.iterations, args.profile, args.rest), _step_cells)
+           lambda t, c, d, m, k, f, _: measure(t, c, d, m, k, f, args.iterations, args.profile, args.rest, args.repeats), _step_cells)
 
 
 if __name__ == "__main__":
