@@ -9,6 +9,7 @@ reduction order the kernels use, they compute this.
 """
 
 import dataclasses
+import functools
 
 import jax
 import numpy as np
@@ -26,6 +27,14 @@ ITERATIONS = 40
 
 
 def _posed(case, alpha_deg=60.0, steps=40, **scene_changes):
+    """``(scene, model, params, posed)``: the posed step after ``steps`` loading steps. Shared
+    by the tests that ask for the same scene (each loading run compiles its own program)."""
+    return _posed_once(case, alpha_deg, steps, tuple(sorted(scene_changes.items())))
+
+
+@functools.lru_cache(maxsize=None)
+def _posed_once(case, alpha_deg, steps, scene_changes):
+    scene_changes = dict(scene_changes)
     tess = jc.tessellate_cylinder(30, seed=3)
     scene = jc.Scene.three_contacts(np.deg2rad(alpha_deg), case, **scene_changes)
     # The posed wall steps divide by all of a cell's points on the wall, the reference's rule;
