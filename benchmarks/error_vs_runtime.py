@@ -82,10 +82,11 @@ VARIANTS = {
     "implicit dashpots K=500": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=500)}, {}),
     "implicit dashpots K=1000": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=1000)}, {}),
     # Implicit dashpots with the rows' coefficients rounded to float32: K=200 case A's default
-    # until 2026-12-24, K=500 case B's, K=300 its candidate and K=1000 its reference at N = 2000.
+    # until 2026-12-24, K=500 case B's, K=300 its candidate and K=1000 (and K=2000, whether
+    # K=1000 is converged) its references at N = 2000.
     **{f"implicit dashpots K={k} float32 coefficients": ({"bond_damping": "implicit",
                                                          "solver": jc.Solver(max_iter=k, coefficients="float32")}, {})
-       for k in (200, 300, 500, 1000)},
+       for k in (200, 300, 500, 1000, 2000)},
     "implicit dashpots K=500 global": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=500, restart="global")},
                                        {}),
     "implicit dashpots K=300 global": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=300, restart="global")},
