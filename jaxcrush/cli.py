@@ -247,7 +247,7 @@ def _cmd_reproduce(args) -> int:
         # Today's crack rules, applied to the saved break records.
         study = Study.load(args.study).reanalysed()
         print(f"redrawing the report of {args.study} ({len(study.runs)} runs at N = {study.cells})")
-        path = write_report(study, args.out)
+        path = write_report(study, args.out, pictures=args.pictures)
         print(f"wrote {path} and the figures in {args.out}")
         return 0
     RunControl(max_displacement=args.max_displacement)  # refuses a bad value before the partial study is read
@@ -307,7 +307,7 @@ def _cmd_reproduce(args) -> int:
               f"{checkpoints}; rerun the same command with --resume for the rest", file=sys.stderr)
         return 130
     study = study.replace_runs(study.runs, wall_time=spent + study.wall_time, command="; ".join(commands))
-    path = write_report(study, args.out)
+    path = write_report(study, args.out, pictures=args.pictures)
     partial.unlink(missing_ok=True)
     remove_checkpoints(checkpoints)
     print(f"wrote {path} and the figures in {args.out} ({study.wall_time:.0f} s)")
@@ -399,6 +399,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="members vmapped together (default: one per device; more on a GPU)")
     rep.add_argument("--study", default=None,
                      help="redraw the figures and report.md from a saved study.npz instead of running")
+    rep.add_argument("--no-pictures", dest="pictures", action="store_false",
+                     help="leave out the one picture per scene (scenes/*.png, most of a --study redraw's time); "
+                          "the report's claims then link no pictures")
     rep.add_argument("--resume", action="store_true",
                      help="finish an interrupted study: run only the runs missing from the partial study it left "
                           "in --out (the same arguments), with the solvers its kept runs used")

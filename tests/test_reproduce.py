@@ -117,9 +117,11 @@ def test_bad_study_arguments_are_refused(kwargs, match):
                                             pytest.param("sizes", 5, marks=pytest.mark.slow),
                                             pytest.param("N2000", 7, marks=pytest.mark.slow)])
 def test_the_committed_study_redraws_its_committed_verdicts(tmp_path, folder, passes):
-    # Fast: no run, the claims and the report from the saved studies of docs/reproduction/.
+    # Fast: no run, the claims and the report from the saved studies of docs/reproduction/
+    # (the scenes' pictures, which these verdicts do not read: test_break_records_match_...).
     committed = pathlib.Path(__file__).parent.parent / "docs" / "reproduction" / folder
-    assert main(["reproduce", "--study", str(committed / "study.npz"), "--out", str(tmp_path)]) == 0
+    assert main(["reproduce", "--study", str(committed / "study.npz"), "--out", str(tmp_path), "--no-pictures"]) == 0
+    assert not (tmp_path / "scenes").exists()
 
     def verdicts(path):
         return re.findall(r"^\| (\d+) \|.*\| \*\*(pass|fail|not run)\*\* \|", path.read_text(), re.M)

@@ -130,9 +130,10 @@ def _run_times(study) -> str:
             + (f" ({per_case})" if len(cases) > 1 else "") + f", the last call {study.wall_time:.0f} s of wall time")
 
 
-def write_report(study, out) -> pathlib.Path:
+def write_report(study, out, pictures=True) -> pathlib.Path:
     """Write ``study.npz`` (``Study.save``: the report can be redrawn from it), the figures and
-    ``report.md`` into ``out``; returns the report's path."""
+    ``report.md`` into ``out``; returns the report's path. ``pictures``: also one picture of
+    each scene's runs in ``out/scenes`` (most of a redraw's time), linked from the claims."""
     out = pathlib.Path(out)
     out.mkdir(parents=True, exist_ok=True)
     study.save(out / "study.npz")
@@ -142,9 +143,11 @@ def write_report(study, out) -> pathlib.Path:
     _pipi(study, out / "pipi.png")
     _four(study, out / "patterns_4pts.png", out / "forces_4points_cent.png")
     claims = evaluate_claims(study)
-    (out / "scenes").mkdir(exist_ok=True)
     groups = scene_groups(study)
-    drawn = {key for key, runs in groups.items() if draw_scene(runs, out / "scenes" / f"{key}.png")}
+    drawn = set()
+    if pictures:
+        (out / "scenes").mkdir(exist_ok=True)
+        drawn = {key for key, runs in groups.items() if draw_scene(runs, out / "scenes" / f"{key}.png")}
 
     def links(number):
         keys = list(dict.fromkeys(scene_key(r) for r in claim_runs(study, number)))
