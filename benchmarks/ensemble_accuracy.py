@@ -16,7 +16,10 @@ standard error, the largest one, the mean curve L2 difference up to 2 delta_crit
 wall time per run, and, as the yardsticks, the reference's replicate scatter (standard deviation
 over seeds) and the round-off scatter (any variant as "NAME V x (1 + 1e-12)": the same
 setting with the wall speed perturbed in the 12th digit, which changes nothing physical;
-"NAME V x 2" runs it at twice the paper's wall speed: is the loading quasi-static?).
+"NAME V x 2" runs it at twice the paper's wall speed: is the loading quasi-static?). The
+"force jitter" column is the loading force's record-to-record noise before the peak relative to
+Fmax (``jitter``: an unconverged contact solve shows as noise, which biases the largest record,
+Fmax, up); ``--window W`` takes Fmax and delta_crit from a W-record moving mean instead.
 """
 
 from __future__ import annotations
@@ -120,6 +123,25 @@ def paired(run, ref) -> dict:
                 broken=len(a ^ b) / max(len(a | b), 1))
 
 
+def jitter(row) -> float:
+    """The loading force's record-to-record noise before the peak, relative to Fmax: the rms
+    second difference of the records from 0.3 to 1 delta_crit over sqrt(6) (white noise of
+    standard deviation s gives s; a smooth curve ~0)."""
+    x, f = np.asarray(row["top_displacement"]), np.asarray(row["force"])
+    f = f[(x >= 0.3 * row["delta_crit"]) & (x <= row["delta_crit"])]
+    return float(np.sqrt(np.mean(np.diff(f, 2) ** 2) / 6) / row["fmax"]) if len(f) > 2 else float("nan")
+
+
+def windowed(row, window) -> dict:
+    """``row`` with Fmax and delta_crit taken from the moving mean of ``window`` records of its
+    loading force (centred; 1: the records themselves)."""
+    if window == 1:
+        return row
+    f = np.convolve(np.asarray(row["force"]), np.ones(window) / window, mode="valid")
+    at = int(np.argmax(f))
+    return dict(row, fmax=float(f[at]), delta_crit=float(np.asarray(row["top_displacement"])[at + window // 2]))
+
+
 def per_displacement(row, what) -> float:
     """``what`` ("steps", "wall_s" or "work": steps x iterations) per 1e-3 d of loading."""
     amount = row["steps"] * row["max_iter"] if what == "work" else row[what]
@@ -150,8 +172,11 @@ def mean_se(values) -> str:
     return f"{v.mean():+.2f} +- {se:.2f} %"
 
 
-def tables(rows, reference) -> str:
+def tables(rows, reference, window=1) -> str:
     lines = []
+    if window > 1:
+        lines += [f"Fmax and delta_crit from the {window}-record moving mean of the loading force.", ""]
+    rows = [windowed(r, window) for r in rows]
     for scene in sorted({(r["cells"], r["scene"], r["case"]) for r in rows}):
         mine = [r for r in rows if (r["cells"], r["scene"], r["case"]) == scene]
         refs = {r["seed"]: r for r in mine if r["variant"] == reference}
@@ -164,8 +189,8 @@ def tables(rows, reference) -> str:
                   f"delta_crit {dc.mean():.3e} ({100 * dc.std(ddof=1) / dc.mean():.1f} %)"
                   if len(refs) > 1 else f"N = {scene[0]}, {scene[1]}, case {scene[2]}; reference {reference!r} on seed {sorted(refs)}",
                   "", "| variant | seeds | Fmax difference | largest | delta_crit difference | largest | curve L2 | "
-                  "broken by the peak differ | dt | steps per 1e-3 d | iteration-steps per 1e-3 d | s per 1e-3 d | "
-                  "speed-up |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+                  "broken by the peak differ | force jitter | dt | steps per 1e-3 d | iteration-steps per 1e-3 d | "
+                  "s per 1e-3 d | speed-up |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for name in dict.fromkeys(r["variant"] for r in mine):
             runs = [r for r in mine if r["variant"] == name and r["seed"] in refs]
             if not runs:
@@ -180,7 +205,7 @@ def tables(rows, reference) -> str:
             lines.append(f"| {name} | {len(runs)} | {mean_se([x['fmax'] for x in d])} | {big('fmax'):+.2f} % | "
                          f"{mean_se([x['delta'] for x in d])} | {big('delta'):+.2f} % | "
                          f"{100 * np.mean([x['curve'] for x in d]):.2f} % | {100 * np.mean([x['broken'] for x in d]):.0f} % | "
-                         f"{np.mean([r['dt'] for r in runs]):.4f} | {steps:.0f} | {work:.3g} | {secs:.0f} | "
+                         f"{100 * np.mean([jitter(r) for r in runs]):.2f} % | {np.mean([r['dt'] for r in runs]):.4f} | {steps:.0f} | {work:.3g} | {secs:.0f} | "
                          f"{ref_work / work:.1f} |")
         lines += [""] + roundoff(mine) + [""]
     machines = sorted({r["machine"] for r in rows})
@@ -204,10 +229,13 @@ def main():
                          "if interrupted (a resumed member's wall_s counts its last part only)")
     ap.add_argument("--tables-from", nargs="+", help="print the tables from these logs instead of running")
     ap.add_argument("--reference", default="apgd K=1000", help="the variant the others are paired with")
+    ap.add_argument("--window", type=int, default=1,
+                    help="with --tables-from: Fmax and delta_crit from the moving mean of this many records of "
+                         "the loading force (1: the records, the library's Fmax)")
     args = ap.parse_args()
     if args.tables_from:
         rows = read_rows(args.tables_from)
-        print(tables(rows, args.reference))
+        print(tables(rows, args.reference, args.window))
     elif not args.json:
         raise SystemExit("--json LOG is needed to run members (or --tables-from LOG to tabulate)")
     else:
