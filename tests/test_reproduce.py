@@ -284,7 +284,7 @@ def test_resume_runs_the_rest_with_the_solvers_of_the_partial_study(tmp_path, ca
                      solvers=kwargs["solvers"])
 
     monkeypatch.setattr(study_module, "run_study", recording_study)
-    monkeypatch.setattr(report_module, "write_report", lambda study, out: pathlib.Path(out) / "report.md")
+    monkeypatch.setattr(report_module, "write_report", lambda study, out, **_: pathlib.Path(out) / "report.md")
     args = ["reproduce", "--cells", "20", "--replicates", "1", "--alphas", "0", "--cases", "B", "--out", str(out)]
     assert main(args + ["--resume"]) == 0
     printed = capsys.readouterr().out
