@@ -31,6 +31,7 @@ import re
 import numpy as np
 
 import jaxcrush as jc
+from jaxcrush._result import force_jitter, moving_mean
 
 from _log import append_row, read_rows
 from _machine import describe_machine
@@ -68,6 +69,7 @@ def member(tess, alpha, case, name, max_displacement, checkpoint=None):
     return dict(variant=name, fmax=res.fmax, delta_crit=res.delta_crit, steps=res.steps, dt=res.dt,
                 max_iter=scene.solver.max_iter, relaxation=scene.solver.relaxation,
                 wall_s=res.wall_time, compile_s=res.compile_time, status=res.status,
+                max_penetration=float(np.max(res.max_penetration)),
                 top_displacement=res.top_displacement.tolist(), force=res.wall_normal_force[:, 0].tolist(),
                 broken_by_peak=np.flatnonzero(broken_by_peak(res)).tolist())
 
@@ -124,22 +126,18 @@ def paired(run, ref) -> dict:
 
 
 def jitter(row) -> float:
-    """The loading force's record-to-record noise before the peak, relative to Fmax: the rms
-    second difference of the records from 0.3 to 1 delta_crit over sqrt(6) (white noise of
-    standard deviation s gives s; a smooth curve ~0)."""
-    x, f = np.asarray(row["top_displacement"]), np.asarray(row["force"])
-    f = f[(x >= 0.3 * row["delta_crit"]) & (x <= row["delta_crit"])]
-    return float(np.sqrt(np.mean(np.diff(f, 2) ** 2) / 6) / row["fmax"]) if len(f) > 2 else float("nan")
+    """The loading force's record-to-record noise before the peak, relative to Fmax
+    (``jaxcrush._result.force_jitter``)."""
+    x = np.asarray(row["top_displacement"])
+    return force_jitter(x, np.asarray(row["force"]), int(np.searchsorted(x, row["delta_crit"])))
 
 
 def windowed(row, window) -> dict:
-    """``row`` with Fmax and delta_crit taken from the moving mean of ``window`` records of its
-    loading force (centred; 1: the records themselves)."""
-    if window == 1:
-        return row
-    f = np.convolve(np.asarray(row["force"]), np.ones(window) / window, mode="valid")
+    """``row`` with Fmax and delta_crit taken from the centred moving mean of ``window`` records
+    of its loading force (``jaxcrush._result.moving_mean``; 1: the records themselves)."""
+    f = moving_mean(np.asarray(row["force"]), window)
     at = int(np.argmax(f))
-    return dict(row, fmax=float(f[at]), delta_crit=float(np.asarray(row["top_displacement"])[at + window // 2]))
+    return dict(row, fmax=float(f[at]), delta_crit=float(np.asarray(row["top_displacement"])[at]))
 
 
 def per_displacement(row, what) -> float:

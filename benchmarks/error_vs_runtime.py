@@ -87,6 +87,18 @@ VARIANTS = {
     **{f"implicit dashpots K={k} float32 coefficients": ({"bond_damping": "implicit",
                                                          "solver": jc.Solver(max_iter=k, coefficients="float32")}, {})
        for k in (200, 300, 500, 1000, 2000)},
+    # The closing wall points' steps (Solver.wall_multiplicity) and the global restart, which
+    # damp case B's growing oscillation of the loading force (RESULTS.md, "The loading force's
+    # jitter"); the global restart runs as the XLA program (the fused kernel restarts per point).
+    **{f"implicit dashpots K={k} float32 coefficients closing walls{' global' if g else ''}": (
+        {"bond_damping": "implicit", "solver": jc.Solver(max_iter=k, coefficients="float32", wall_multiplicity="closing",
+                                                         restart="global" if g else "point")}, {})
+       for k in (300, 500) for g in (False, True)},
+    # A smaller share of each overlap corrected per step (Scene.contact_correction, 0.2 by
+    # default): the correction is the spring of that oscillation.
+    **{f"implicit dashpots K=500{f32} correction {c:g}": (
+        {"bond_damping": "implicit", "solver": jc.Solver(max_iter=500, coefficients="float32" if f32 else "float64"),
+         "contact_correction": c}, {}) for c in (0.05, 0.1) for f32 in ("", " float32 coefficients")},
     "implicit dashpots K=500 global": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=500, restart="global")},
                                        {}),
     "implicit dashpots K=300 global": ({"bond_damping": "implicit", "solver": jc.Solver(max_iter=300, restart="global")},

@@ -9,7 +9,7 @@ import jax as _jax
 _jax.config.update("jax_enable_x64", True)
 
 from ._params import Params
-from ._result import Result, RunControl
+from ._result import JITTER_WARNING, ForceJitterWarning, Result, RunControl
 from ._scene import MASS_SCALING_MAX, Scene, Solver, Wall, default_bond_damping, default_bond_forces, default_solver
 from ._version import __version__
 from .dynamics.state import State
@@ -29,6 +29,7 @@ __all__ = [
     "Box",
     "EnsembleSensitivity",
     "FmaxObjective",
+    "ForceJitterWarning",
     "Fragments",
     "Member",
     "classify_pattern",
@@ -38,6 +39,7 @@ __all__ = [
     "fmax_and_grad",
     "fragments",
     "init",
+    "JITTER_WARNING",
     "LIGAMENT",
     "MASS_SCALING_MAX",
     "parts",

@@ -9,12 +9,56 @@ import numpy as np
 
 from ._checks import check_integer, check_real
 
-__all__ = ["Result", "RunControl", "RECORD_FIELDS", "FIRST_PEAK_DROP", "rotation_vector"]
+__all__ = ["Result", "RunControl", "RECORD_FIELDS", "FIRST_PEAK_DROP", "JITTER_WARNING", "ForceJitterWarning",
+           "force_jitter", "moving_mean", "peak_index", "rotation_vector"]
 
 # The first peak of a loading force (the paper's Fmax, crack initiation): its running maximum
 # at the first record where, with bonds broken, the force falls below this fraction of it.
 # The study's Fmax and the gradients' objective both end there.
 FIRST_PEAK_DROP = 0.8
+
+# A loading force that jitters more than this (``force_jitter``, relative to Fmax) warns: an
+# unconverged contact solve leaves the records scattered about the force, and their largest,
+# Fmax, sits above it by about the scatter or more (benchmarks/RESULTS.md, "the loading
+# force's jitter"). Smooth runs stay below 1 %.
+JITTER_WARNING = 0.02
+
+
+class ForceJitterWarning(UserWarning):
+    """A run's loading force jitters from record to record by more than ``JITTER_WARNING``."""
+
+
+def moving_mean(force: np.ndarray, window: int) -> np.ndarray:
+    """``[T]`` centred moving mean of ``force [T]`` over ``window`` records (odd), over the
+    records there are at the ends; 1: ``force`` itself."""
+    check_integer("window", window, 1)
+    if window % 2 == 0:
+        raise ValueError(f"window must be odd (a centred mean), got {window}")
+    force = np.asarray(force, dtype=float)
+    if window == 1 or len(force) == 0:
+        return force
+    kernel = np.ones(window)
+    return np.convolve(force, kernel, mode="same") / np.convolve(np.ones(len(force)), kernel, mode="same")
+
+
+def force_jitter(top_displacement: np.ndarray, force: np.ndarray, peak: int) -> float:
+    """The record-to-record scatter of ``force [T]`` on its way to the record ``peak``,
+    relative to ``force[peak]``: the rms second difference of the records whose top
+    displacement (``[T]``) lies between 0.3 and 1 times the peak's, over sqrt(6) (white noise
+    of standard deviation s gives s, a smooth curve ~0). NaN with fewer than three records
+    there or no positive peak."""
+    x, f = np.asarray(top_displacement, dtype=float), np.asarray(force, dtype=float)
+    if not len(f) or not f[peak] > 0:
+        return math.nan
+    before = f[(x >= 0.3 * x[peak]) & (x <= x[peak])]
+    if len(before) < 3:
+        return math.nan
+    return float(np.sqrt(np.mean(np.diff(before, 2) ** 2) / 6) / f[peak])
+
+
+def peak_index(force: np.ndarray) -> int:
+    """The record of the largest finite value of ``force [T]`` (0 if none is finite)."""
+    return int(np.nanargmax(force)) if np.any(np.isfinite(force)) else 0
 
 # The time series a run records (``dynamics.scan.run_records`` returns one array per name).
 RECORD_FIELDS = (
@@ -69,7 +113,9 @@ class Result:
         solver_iterations: ``[T]`` mean Jacobi iterations per step; solver_residual: ``[T]``
             largest final relative impulse change; max_penetration: ``[T]`` largest predicted
             overlap at a step's end.
-        fmax, delta_crit: peak of the loading wall's force and the top displacement there.
+        fmax, delta_crit: peak of the loading wall's force (its largest record) and the top
+            displacement there; ``peak(window)`` takes them from a moving mean, and
+            ``force_jitter`` says how far the records scatter on the way up.
         bond_break_step, bond_break_mode: ``[n_bonds]`` (-1 while intact); a bond broke in
             step ``k`` ends at ``(k + 1) dt``, the records' time convention.
         displacement: ``[n_cells, 3]``; rotation: ``[n_cells, 3]`` rotation vectors.
@@ -114,6 +160,28 @@ class Result:
     params: object = None
     state: object = None
     zeta0: float = math.nan
+
+    @property
+    def loading_force(self) -> np.ndarray:
+        """``[T]`` the normal force of the loading (first moving) wall."""
+        loading = next(i for i, wall in enumerate(self.scene.walls) if wall.moving)
+        return self.wall_normal_force[:, loading]
+
+    @property
+    def force_jitter(self) -> float:
+        """The loading force's record-to-record scatter before its peak, relative to Fmax
+        (``force_jitter``): ~0.3-1 % where the contact solve has converged; above
+        ``JITTER_WARNING`` Fmax, the largest record, is biased up by about as much or more."""
+        force = self.loading_force
+        return force_jitter(self.top_displacement, force, peak_index(force))
+
+    def peak(self, window: int = 1) -> tuple[float, float]:
+        """``(Fmax, delta_crit)`` of the loading force's centred moving mean over ``window``
+        records (odd; 1: the records, ``(fmax, delta_crit)``). A mean of 3 records is robust to
+        an unconverged solve's jitter (``force_jitter``) and lowers a smooth peak slightly."""
+        force = moving_mean(self.loading_force, window)
+        at = peak_index(force)
+        return float(force[at]), float(self.top_displacement[at])
 
 
 def rotation_vector(quat: np.ndarray) -> np.ndarray:

@@ -10,7 +10,7 @@ import time
 
 import numpy as np
 
-from ._result import RunControl
+from ._result import RunControl, moving_mean
 from ._scene import Scene, check_mass_scaling
 from ._version import __version__
 from .grain.fragments import fragments
@@ -243,11 +243,12 @@ def _cmd_reproduce(args) -> int:
     from .run.checkpoint import remove_checkpoints
     from .study.study import PAPER_ALPHAS, PARTIAL_STUDY, Study, run_study, study_solvers
 
+    moving_mean(np.zeros(1), args.peak_window)  # refuses a bad window before any work
     if args.study is not None:
         # Today's crack rules, applied to the saved break records.
         study = Study.load(args.study).reanalysed()
         print(f"redrawing the report of {args.study} ({len(study.runs)} runs at N = {study.cells})")
-        path = write_report(study, args.out, pictures=args.pictures)
+        path = write_report(study, args.out, pictures=args.pictures, peak_window=args.peak_window)
         print(f"wrote {path} and the figures in {args.out}")
         return 0
     RunControl(max_displacement=args.max_displacement)  # refuses a bad value before the partial study is read
@@ -307,7 +308,7 @@ def _cmd_reproduce(args) -> int:
               f"{checkpoints}; rerun the same command with --resume for the rest", file=sys.stderr)
         return 130
     study = study.replace_runs(study.runs, wall_time=spent + study.wall_time, command="; ".join(commands))
-    path = write_report(study, args.out, pictures=args.pictures)
+    path = write_report(study, args.out, pictures=args.pictures, peak_window=args.peak_window)
     partial.unlink(missing_ok=True)
     remove_checkpoints(checkpoints)
     print(f"wrote {path} and the figures in {args.out} ({study.wall_time:.0f} s)")
@@ -402,6 +403,11 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--no-pictures", dest="pictures", action="store_false",
                      help="leave out the one picture per scene (scenes/*.png, most of a --study redraw's time); "
                           "the report's claims then link no pictures")
+    rep.add_argument("--peak-window", type=int, default=1,
+                     help="the report takes each run's Fmax and delta_crit from the first peak of its loading "
+                          "force's moving mean over this many records (odd; default 1: the records); 3 is robust "
+                          "to an unconverged solve's jitter (the report's \"force jitter\" column; "
+                          "benchmarks/RESULTS.md). study.npz keeps the runs as they ran")
     rep.add_argument("--resume", action="store_true",
                      help="finish an interrupted study: run only the runs missing from the partial study it left "
                           "in --out (the same arguments), with the solvers its kept runs used")

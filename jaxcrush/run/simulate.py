@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import time as _time
+import warnings
 
 import jax
 import jax.numpy as jnp
@@ -13,7 +14,8 @@ import numpy as np
 
 from .._params import Params
 from .._scene import Scene
-from .._result import RECORD_FIELDS, Result, RunControl, rotation_vector
+from .._result import (JITTER_WARNING, RECORD_FIELDS, ForceJitterWarning, Result, RunControl, force_jitter, peak_index,
+                       rotation_vector)
 from ..dynamics.scan import ENERGY_GROWTH, STOP_NAMES, StopRule, run_records
 from ..dynamics.state import BAD_NAMES, initial_state
 from ..grain.tessellation import Tessellation
@@ -181,7 +183,14 @@ class RunTracker:
         the last record kept), which may be padded beyond the tessellation's cells and bonds."""
         records = {k: np.concatenate([c[k] for c in self.chunks]) for k in RECORD_FIELDS}
         force = records["wall_normal_force"][:, self.loading]
-        peak = int(np.nanargmax(force)) if np.any(np.isfinite(force)) else 0
+        peak = peak_index(force)
+        jitter = force_jitter(records["top_displacement"], force, peak)
+        # A diverged run's force is the blow-up's, and its status says so.
+        if jitter > JITTER_WARNING and not (self.status or "").startswith("diverged"):
+            warnings.warn(f"the loading force jitters by {jitter:.1%} of Fmax from record to record before its peak "
+                          f"(above {JITTER_WARNING:.0%}): the contact solve has not converged there, and Fmax, the "
+                          "largest record, sits above the force by about as much; raise Solver(max_iter=...) or "
+                          "take Result.peak(window=3)", ForceJitterWarning, stacklevel=2)
         n_cells, n_bonds = tessellation.n_cells, tessellation.n_faces
         return Result(
             **records,

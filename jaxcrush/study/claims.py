@@ -197,7 +197,7 @@ def _four_walls(r):
     """``(peak, top [T], bottom [T], lateral [T])`` of a 4-contact run: the record of its
     (first) peak and the normal forces, lateral = the larger of the two."""
     f = r.wall_normal_force
-    peak = int(np.searchsorted(r.top_displacement, r.delta_crit))
+    peak = r.peak
     lateral = np.maximum(f[:, r.wall_names.index("right")], f[:, r.wall_names.index("left")])
     return peak, f[:, r.wall_names.index("top")], f[:, r.wall_names.index("bottom")], lateral
 

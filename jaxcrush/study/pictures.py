@@ -21,7 +21,6 @@ from scipy.spatial import ConvexHull  # noqa: E402
 
 from .analysis import parts  # noqa: E402
 from ..grain.tessellation import tessellate_cylinder  # noqa: E402
-from .study import first_peak  # noqa: E402
 
 __all__ = ["scene_key", "scene_label", "scene_groups", "draw_scene"]
 
@@ -107,8 +106,7 @@ def draw_scene(runs, path) -> bool:
         if tess.n_faces != r.n_bonds:
             raise ValueError(f"the regenerated tessellation (N = {r.n_cells}, seed {r.replicate}) has "
                              f"{tess.n_faces} bonds, the run {r.n_bonds}: it was built by another version")
-        top = r.wall_names.index("top")
-        peak = first_peak(r.wall_normal_force[:, top], r.broken)
+        peak = r.peak
         x = r.top_displacement
         _panel(row[0], tess, outlines, r, peak, x, f"rep {r.replicate}, peak {x[peak]:.2g} d")
         diverged = r.status.startswith("diverged")

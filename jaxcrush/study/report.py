@@ -11,6 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from .._result import JITTER_WARNING  # noqa: E402
 from .._version import __version__  # noqa: E402
 from .claims import claim_runs, evaluate_claims  # noqa: E402
 from .pictures import draw_scene, scene_groups, scene_key, scene_label  # noqa: E402
@@ -130,13 +131,34 @@ def _run_times(study) -> str:
             + (f" ({per_case})" if len(cases) > 1 else "") + f", the last call {study.wall_time:.0f} s of wall time")
 
 
-def write_report(study, out, pictures=True) -> pathlib.Path:
+def _peaks(study, window) -> str:
+    """What the report's Fmax and delta_crit are, and which runs' forces jitter."""
+    text = ("Fmax and delta_crit: each run's first peak of the loading force"
+            + (f", of its {window}-record moving mean (the shifted 4-contact runs' zeta0 is the peak of the "
+               "records, as they ran)" if window > 1 else ", the largest record before it drops"))
+    noisy = [r for r in study.runs if r.force_jitter > JITTER_WARNING]
+    if noisy:
+        worst = max(noisy, key=lambda r: r.force_jitter)
+        text += (f". {len(noisy)} of {len(study.runs)} runs' loading force jitters by more than {JITTER_WARNING:.0%} "
+                 f"from record to record before the peak (largest {worst.force_jitter:.1%}, case {worst.case} "
+                 f"{math.degrees(worst.alpha):.0f} deg, replicate {worst.replicate}; column \"force jitter\"): the "
+                 "contact solve had not converged there, and the largest record sits above the force by about as much"
+                 + ("" if window > 1 else "; `--peak-window 3` takes the peaks from a 3-record mean"))
+    return text + "."
+
+
+def write_report(study, out, pictures=True, peak_window=1) -> pathlib.Path:
     """Write ``study.npz`` (``Study.save``: the report can be redrawn from it), the figures and
     ``report.md`` into ``out``; returns the report's path. ``pictures``: also one picture of
-    each scene's runs in ``out/scenes`` (most of a redraw's time), linked from the claims."""
+    each scene's runs in ``out/scenes`` (most of a redraw's time), linked from the claims.
+    ``peak_window``: the figures, pictures and claims take each run's Fmax and delta_crit from
+    its loading force's moving mean over that many records (``Study.with_peak_window``; 1: the
+    records); ``study.npz`` keeps the runs as they ran."""
     out = pathlib.Path(out)
+    shown = study.with_peak_window(peak_window)  # refuses a bad window before anything is written
     out.mkdir(parents=True, exist_ok=True)
     study.save(out / "study.npz")
+    study = shown
     _mech(study, out / "mech.png")
     _mech2(study, out / "mech2.png")
     _mech3(study, out / "mech3.png")
@@ -168,14 +190,16 @@ def write_report(study, out, pictures=True) -> pathlib.Path:
         + "".join(f"; case {case}: {v['method']} {v['max_iter']} iterations per step, relaxation {v['relaxation']:g}"
                   for case, v in (study.solvers or {}).items()) + ".",
         f"Command: `{study.command}`" if study.command else "", "",
+        _peaks(study, peak_window), "",
         "| # | claim of the paper | evidence | verdict | pictures of the runs judged |", "|---|---|---|---|---|",
     ]
     lines += [f"| {n} | {text} | {evidence} | **{verdict}** | {links(n)} |" for n, text, evidence, verdict in claims]
     lines += ["", "## Runs", "", "| kind | case | alpha deg | shift / zeta0 | N | replicate | Fmax | delta_crit "
-              "| pattern | percolation / delta_crit | how it ended | run s |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+              "| force jitter | pattern | percolation / delta_crit | how it ended | run s |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in study.runs:
         lines.append(f"| {r.kind} | {r.case} | {math.degrees(r.alpha):.1f} | {r.shift:g} | {r.n_cells} | "
-                     f"{r.replicate} | {r.fmax:.4g} | {r.delta_crit:.3g} | {r.pattern} | "
+                     f"{r.replicate} | {r.fmax:.4g} | {r.delta_crit:.3g} | {r.force_jitter:.1%} | {r.pattern} | "
                      f"{r.percolation / r.delta_crit:.2f} | {r.status} | {r.wall_time:.0f} |")
     lines += ["", "Figures: " + ", ".join(f"`{f}`" for f in FIGURES), ""]
     if drawn:
@@ -184,7 +208,7 @@ def write_report(study, out, pictures=True) -> pathlib.Path:
                   "parts above 10 % of the mass in colour: `jc.parts`), and every wall's force with the broken "
                   "bonds.", ""]
         lines += [f"### {scene_label(runs[0])}\n\n![{k}](scenes/{k}.png)\n" for k, runs in groups.items() if k in drawn]
-    else:
+    elif pictures:
         lines += ["No scene pictures: this study was saved without the runs' break records.", ""]
     path = out / "report.md"
     tmp = path.with_suffix(".md.tmp")

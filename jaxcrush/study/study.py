@@ -22,7 +22,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from .._result import FIRST_PEAK_DROP, RunControl
+from .._result import FIRST_PEAK_DROP, RunControl, force_jitter, moving_mean
 from .._scene import _BOND_DAMPING as BOND_DAMPING, _COEFFICIENTS as COEFFICIENTS, Scene, Solver, default_solver
 from .._scene import check_mass_scaling
 from ..grain.tessellation import tessellate_cylinder
@@ -72,6 +72,19 @@ class RunSummary:
     wall_time: float
     break_record: np.ndarray | None = None
 
+    @property
+    def peak(self) -> int:
+        """The record of the (first) peak, at ``delta_crit``."""
+        return int(np.searchsorted(self.top_displacement, self.delta_crit))
+
+    @property
+    def force_jitter(self) -> float:
+        """The loading force's record-to-record scatter on the way to the first peak of its
+        records, relative to the force there (``jaxcrush.Result.force_jitter``), whatever the
+        peak window."""
+        force = self.wall_normal_force[:, self.wall_names.index("top")]
+        return force_jitter(self.top_displacement, force, first_peak(force, self.broken))
+
 
 @dataclasses.dataclass
 class Study:
@@ -117,19 +130,34 @@ class Study:
         """A copy whose runs' crack measures (pattern, percolation, damage width) are those of
         today's rules (``analysis``), recomputed from each run's break records on its
         regenerated tessellation; runs saved without break records keep theirs."""
-        grains = {}
+        grain = _grains()
 
         def again(r):
             if r.break_record is None:
                 return r
-            key = (r.n_cells, r.replicate)
-            if key not in grains:
-                grains[key] = tessellate_cylinder(r.n_cells, seed=r.replicate)
-            if grains[key].n_faces != r.n_bonds:
-                raise ValueError(f"run {run_key(r)}: the regenerated grain has {grains[key].n_faces} bonds, the run "
-                                 f"{r.n_bonds}")
-            return dataclasses.replace(r, **crack_measures(grains[key], r.break_record, r.top_displacement,
+            return dataclasses.replace(r, **crack_measures(grain(r), r.break_record, r.top_displacement,
                                                            _scene_alpha(r.kind, r.alpha)))
+
+        return self.replace_runs([again(r) for r in self.runs])
+
+    def with_peak_window(self, window: int) -> "Study":
+        """A copy whose runs' Fmax, delta_crit and faces broken by the peak are those of the
+        first peak of their loading force's ``window``-record centred moving mean
+        (``first_peak``; 1: the records, as run), from the records and the break records on
+        the regenerated tessellation. The shifted 4-contact runs keep the zeta0 they ran with.
+        Refuses (``ValueError``) a study with runs saved without break records."""
+        moving_mean(np.zeros(1), window)  # refuses a bad window before any work
+        missing = [run_key(r) for r in self.runs if r.break_record is None]
+        if missing and window != 1:
+            raise ValueError(f"a peak window of {window} records needs every run's break records; runs {missing[:3]} "
+                             f"{'and more ' if len(missing) > 3 else ''}were saved without them")
+        if window == 1:
+            return self
+        grain = _grains()
+
+        def again(r):
+            return dataclasses.replace(r, **peak_measures(grain(r), r.wall_names, r.wall_normal_force, r.broken,
+                                                          r.top_displacement, r.break_record, window))
 
         return self.replace_runs([again(r) for r in self.runs])
 
@@ -212,6 +240,23 @@ def _restore(name, array):
     return array.item()
 
 
+def _grains() -> Callable[["RunSummary"], object]:
+    """``grain(run)``: the tessellation a run ran on, regenerated from its N and replicate (once
+    per grain); refuses one whose bond count differs from the run's (another version built it)."""
+    grains = {}
+
+    def grain(r):
+        key = (r.n_cells, r.replicate)
+        if key not in grains:
+            grains[key] = tessellate_cylinder(r.n_cells, seed=r.replicate)
+        if grains[key].n_faces != r.n_bonds:
+            raise ValueError(f"run {run_key(r)}: the regenerated grain has {grains[key].n_faces} bonds, the run "
+                             f"{r.n_bonds}")
+        return grains[key]
+
+    return grain
+
+
 def first_peak(force: np.ndarray, broken: np.ndarray, drop: float = FIRST_PEAK_DROP) -> int:
     """Index of the first peak of ``force [T]``: the running maximum at the first record where,
     with bonds broken (``broken [T]`` > 0; the start-up transient does not count), the force
@@ -234,12 +279,20 @@ def crack_measures(tess, break_record: np.ndarray, top_displacement: np.ndarray,
                 damage_width=damage_zone_width(tess, final))
 
 
+def peak_measures(tess, wall_names, wall_normal_force, broken, top_displacement, break_record, window=1) -> dict:
+    """A run's ``fmax``, ``delta_crit`` and ``peak_broken_xy`` (the centroids of the faces
+    broken by then) at the first peak of its loading ("top") force's ``window``-record moving
+    mean, from ``wall_normal_force [T, n_walls]``, ``broken [T]``, ``top_displacement [T]`` and
+    ``break_record [n_bonds]`` (the record in which each bond broke, -1 if it held)."""
+    force = moving_mean(wall_normal_force[:, wall_names.index("top")], window)
+    peak = first_peak(force, broken)
+    at_peak = (break_record >= 0) & (break_record <= peak)
+    return dict(fmax=float(force[peak]), delta_crit=float(top_displacement[peak]),
+                peak_broken_xy=tess.face_centroid[at_peak][:, :2])
+
+
 def summarise(tess, res, kind, case, alpha, replicate, shift=0.0) -> RunSummary:
-    loading = res.wall_names.index("top")
-    force = res.wall_normal_force[:, loading]
     broken_total = res.broken_count.sum(axis=1)
-    peak = first_peak(force, broken_total)
-    at_peak = broken_before(res.bond_break_step, (peak + 1) * res.record_every)
     final = res.bond_break_step >= 0
     first = int(np.argmax(broken_total > 0)) if broken_total.any() else None
     if first is not None:
@@ -250,13 +303,13 @@ def summarise(tess, res, kind, case, alpha, replicate, shift=0.0) -> RunSummary:
     break_record = np.where(final, res.bond_break_step // res.record_every, -1).astype(np.int32)
     return RunSummary(
         kind=kind, case=case, alpha=alpha, n_cells=tess.n_cells, replicate=replicate, shift=shift,
-        fmax=float(force[peak]), delta_crit=float(res.top_displacement[peak]), n_bonds=tess.n_faces,
-        status=res.status,
+        **peak_measures(tess, res.wall_names, res.wall_normal_force, broken_total, res.top_displacement, break_record),
+        n_bonds=tess.n_faces, status=res.status,
         wall_names=res.wall_names, top_displacement=res.top_displacement,
         wall_normal_force=res.wall_normal_force, broken=broken_total,
         **crack_measures(tess, break_record, res.top_displacement, _scene_alpha(kind, alpha)),
         first_break=float(res.top_displacement[first]) if first is not None else float("nan"),
-        first_break_xy=first_xy, peak_broken_xy=tess.face_centroid[at_peak][:, :2],
+        first_break_xy=first_xy,
         horizontal_displacement=res.displacement[:, 0], centroid_xy=tess.centroid[:, :2],
         wall_time=res.wall_time, break_record=break_record,
     )
