@@ -66,7 +66,8 @@ def test_a_jittering_loading_force_warns_and_its_moving_mean_finds_the_force():
     t = np.arange(200)
     smooth = np.minimum(t, 150) * 1e-3
     alternating = smooth * (1 + 0.1 * (-1) ** t)  # a period-2 jitter of 10 %, as unconverged case-B runs show
-    with pytest.warns(jc.ForceJitterWarning, match=r"jitters by 1\d\.\d% of Fmax .* \(above 2%\).*peak\(window=3\)"):
+    with pytest.warns(jc.ForceJitterWarning, match=r"jitters by 1\d\.\d% of Fmax .* \(above 2%\).*max_iter=\.\.\.\), damp it with "
+                                                  r"Scene\(contact_correction=0\.05\) .* or take Result\.peak\(window=3\)"):
         res = _tracker_result(alternating)
     assert 0.09 < res.force_jitter < 0.12  # 4 x 10 % / sqrt(6) of the rms force, over Fmax
     assert res.peak(1) == (res.fmax, res.delta_crit)

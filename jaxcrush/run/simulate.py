@@ -187,10 +187,12 @@ class RunTracker:
         jitter = force_jitter(records["top_displacement"], force, peak)
         # A diverged run's force is the blow-up's, and its status says so.
         if jitter > JITTER_WARNING and not (self.status or "").startswith("diverged"):
+            damp = (", damp it with Scene(contact_correction=0.05) (benchmarks/RESULTS.md, \"The loading "
+                    "force's jitter\")," if scene.contact_law == "gap" and scene.contact_correction > 0.05 else "")
             warnings.warn(f"the loading force jitters by {jitter:.1%} of Fmax from record to record before its peak "
                           f"(above {JITTER_WARNING:.0%}): the contact solve has not converged there, and Fmax, the "
-                          "largest record, sits above the force by about as much; raise Solver(max_iter=...) or "
-                          "take Result.peak(window=3)", ForceJitterWarning, stacklevel=2)
+                          "largest record, sits above the force by about as much; raise Solver(max_iter=...)" + damp
+                          + " or take Result.peak(window=3)", ForceJitterWarning, stacklevel=2)
         n_cells, n_bonds = tessellation.n_cells, tessellation.n_faces
         return Result(
             **records,
