@@ -10,7 +10,7 @@ import numpy as np
 from ._checks import check_integer, check_real
 
 __all__ = ["Result", "RunControl", "RECORD_FIELDS", "FIRST_PEAK_DROP", "JITTER_WARNING", "ForceJitterWarning",
-           "force_jitter", "moving_mean", "peak_index", "rotation_vector"]
+           "check_window", "force_jitter", "moving_mean", "peak_index", "rotation_vector"]
 
 # The first peak of a loading force (the paper's Fmax, crack initiation): its running maximum
 # at the first record where, with bonds broken, the force falls below this fraction of it.
@@ -28,12 +28,18 @@ class ForceJitterWarning(UserWarning):
     """A run's loading force jitters from record to record by more than ``JITTER_WARNING``."""
 
 
-def moving_mean(force: np.ndarray, window: int) -> np.ndarray:
-    """``[T]`` centred moving mean of ``force [T]`` over ``window`` records (odd), over the
-    records there are at the ends; 1: ``force`` itself."""
+def check_window(window) -> int:
+    """``window`` (records of a centred moving mean), refused unless an odd integer >= 1."""
     check_integer("window", window, 1)
     if window % 2 == 0:
         raise ValueError(f"window must be odd (a centred mean), got {window}")
+    return window
+
+
+def moving_mean(force: np.ndarray, window: int) -> np.ndarray:
+    """``[T]`` centred moving mean of ``force [T]`` over ``window`` records (odd), over the
+    records there are at the ends; 1: ``force`` itself."""
+    check_window(window)
     force = np.asarray(force, dtype=float)
     if window == 1 or len(force) == 0:
         return force
@@ -164,8 +170,7 @@ class Result:
     @property
     def loading_force(self) -> np.ndarray:
         """``[T]`` the normal force of the loading (first moving) wall."""
-        loading = next(i for i, wall in enumerate(self.scene.walls) if wall.moving)
-        return self.wall_normal_force[:, loading]
+        return self.wall_normal_force[:, self.scene.loading_wall]
 
     @property
     def force_jitter(self) -> float:

@@ -421,6 +421,11 @@ class Scene:
         return tuple(w.name for w in self.walls)
 
     @property
+    def loading_wall(self) -> int | None:
+        """The index of the loading (first moving) wall; None if no wall moves."""
+        return next((i for i, wall in enumerate(self.walls) if wall.moving), None)
+
+    @property
     def gaps_in_zeta0(self) -> bool:
         """Some wall's gap is in units of zeta0: a run of this scene needs ``unshifted()`` first."""
         return any(w.gap_unit == "zeta0" for w in self.walls)

@@ -10,7 +10,7 @@ import time
 
 import numpy as np
 
-from ._result import RunControl, moving_mean
+from ._result import RunControl, check_window
 from ._scene import Scene, check_mass_scaling
 from ._version import __version__
 from .grain.fragments import fragments
@@ -243,7 +243,7 @@ def _cmd_reproduce(args) -> int:
     from .run.checkpoint import remove_checkpoints
     from .study.study import PAPER_ALPHAS, PARTIAL_STUDY, Study, run_study, study_solvers
 
-    moving_mean(np.zeros(1), args.peak_window)  # refuses a bad window before any work
+    check_window(args.peak_window)  # refuses a bad window before any work
     if args.study is not None:
         # Today's crack rules, applied to the saved break records.
         study = Study.load(args.study).reanalysed()

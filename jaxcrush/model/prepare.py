@@ -137,10 +137,9 @@ def cast_params(params, dtype):
 
 def check_loading(scene) -> int:
     """The index of the scene's loading (first moving) wall; refuses a scene without one."""
-    for i, wall in enumerate(scene.walls):
-        if wall.moving:
-            return i
-    raise ValueError("simulate needs a moving wall to load the grain; the scene has none")
+    if scene.loading_wall is None:
+        raise ValueError("simulate needs a moving wall to load the grain; the scene has none")
+    return scene.loading_wall
 
 
 def steps_per_record(record_interval: float, velocity: float, dt: float) -> int:

@@ -22,7 +22,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from .._result import FIRST_PEAK_DROP, RunControl, force_jitter, moving_mean
+from .._result import FIRST_PEAK_DROP, RunControl, check_window, force_jitter, moving_mean
 from .._scene import _BOND_DAMPING as BOND_DAMPING, _COEFFICIENTS as COEFFICIENTS, Scene, Solver, default_solver
 from .._scene import check_mass_scaling
 from ..grain.tessellation import tessellate_cylinder
@@ -146,13 +146,12 @@ class Study:
         (``first_peak``; 1: the records, as run), from the records and the break records on
         the regenerated tessellation. The shifted 4-contact runs keep the zeta0 they ran with.
         Refuses (``ValueError``) a study with runs saved without break records."""
-        moving_mean(np.zeros(1), window)  # refuses a bad window before any work
+        if check_window(window) == 1:
+            return self
         missing = [run_key(r) for r in self.runs if r.break_record is None]
-        if missing and window != 1:
+        if missing:
             raise ValueError(f"a peak window of {window} records needs every run's break records; runs {missing[:3]} "
                              f"{'and more ' if len(missing) > 3 else ''}were saved without them")
-        if window == 1:
-            return self
         grain = _grains()
 
         def again(r):
